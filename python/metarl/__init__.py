@@ -176,11 +176,13 @@ def result(kind: str, summary_json: str, run_dir: str | os.PathLike) -> RunResul
 
 
 class Policy:
-    """A learner run's checkpointed policy: ``act`` gives deterministic actions."""
+    """A learner run's checkpointed policy (PPO, DQN or TD3, named by ``algo``): ``act``
+    gives deterministic actions (PPO's clipped mean, DQN's greedy action, TD3's actor)."""
 
     def __init__(self, handle: Any, run_dir: Path):
         self._p = handle
         self.run_dir = run_dir
+        self.algo: str = handle.algo
         self.config = json.loads(handle.config)
         env = dict(self.config["env"])
         self.env_name = env.pop("name")
@@ -208,7 +210,8 @@ class Policy:
         return json.loads(self._p.evaluate(episodes, seed))
 
     def params(self) -> dict[str, Any]:
-        """Policy and value parameters (float32 arrays) and their fingerprint."""
+        """Policy and value parameters (float32 arrays) and their fingerprint (PPO runs;
+        ValueError for DQN and TD3)."""
         p, v, fp = self._p.params()
         return {
             "policy": np.frombuffer(p, dtype="<f4").astype(np.float32),

@@ -100,3 +100,35 @@ def test_meta_train_local_and_theta_loads_back(tmp_path):
     assert theta["fingerprint"] == r.summary["theta_fingerprint"]
     assert theta["policy"].dtype == np.float32 and theta["policy"].size > 100
     assert r.metrics["iteration"].tolist() == [0.0, 1.0]
+
+
+def test_td3_run_loads_back_as_a_policy(tmp_path):
+    cfg = {
+        "algo": "td3",
+        "seed": 2,
+        "total_steps": 600,
+        "steps_per_iteration": 200,
+        "eval_episodes": 2,
+        "env": {"name": "pendulum"},
+        "td3": {"learning_starts": 300, "batch_size": 32, "buffer_size": 1000, "hidden": [32]},
+    }
+    r = metarl.train(cfg, runs=tmp_path, out=tmp_path / "td3")
+    policy = r.load()
+    assert isinstance(policy, metarl.Policy) and policy.algo == "td3"
+    env = metarl.make("pendulum")
+    obs, _ = env.reset(seed=0)
+    a = policy.act(obs)
+    assert a.shape == env.action_space.shape and env.action_space.contains(a)
+    # Played by hand from Python, the loaded actor earns what `metarl eval` reports: a
+    # one-copy vector env reset with seed s starts from derive_seed(s, [0]), as eval's
+    # episode 0 does.
+    venv = metarl.make_vec("pendulum", num_envs=1)
+    obs, _ = venv.reset(seed=5)
+    total, done = 0.0, False
+    while not done:
+        obs, rew, term, trunc, _ = venv.step(policy.act(obs))
+        total += float(rew[0])
+        done = bool(term[0] or trunc[0])
+    assert total == pytest.approx(policy.evaluate(episodes=1, seed=5)["mean_return"], rel=1e-12)
+    with pytest.raises(ValueError, match="td3"):
+        policy.params()

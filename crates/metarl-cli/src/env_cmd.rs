@@ -90,7 +90,7 @@ mod reach_render {
 
     #[derive(Args, Debug)]
     pub struct RenderArgs {
-        /// Run folder of `metarl train ppo --env reach` (with a checkpoint).
+        /// Run folder of `metarl train ppo|td3 --env reach` (with a checkpoint).
         #[arg(long, value_name = "RUN_DIR")]
         run: PathBuf,
         /// Episode index: reset with derive_seed(seed, [episode]), as `metarl eval` does.
@@ -121,7 +121,7 @@ mod reach_render {
     }
 
     pub fn run(a: RenderArgs) -> Result<()> {
-        let (config, mut ppo) = metarl_lab::train::load_learner(&a.run)?;
+        let (config, mut policy) = metarl_lab::train::load_policy(&a.run)?;
         if config.env_name()? != "reach" {
             return Err(Error::Usage(format!(
                 "{}: `env reach render` draws runs of the `reach` arm; this run trained `{}`",
@@ -149,7 +149,7 @@ mod reach_render {
         gif.frame(&frame(&env, &title, "start"), DELAY_CS)?;
         let (mut frames, mut steps, mut ret, mut success) = (1, 0, 0.0, false);
         while steps < max_steps {
-            let info = match ppo.act_deterministic(&obs)? {
+            let info = match policy.act(&obs)? {
                 ActionBatch::Continuous(act) => env.step(ActionRef::Continuous(&act), &mut obs)?,
                 ActionBatch::Discrete(_) => {
                     return Err(Error::Other("reach takes continuous actions".into()));
@@ -230,7 +230,7 @@ mod mujoco_cmd {
             #[arg(long)]
             out: PathBuf,
         },
-        /// Plays one episode of a run's deterministic policy (`metarl train ppo --env
+        /// Plays one episode of a run's deterministic policy (`metarl train ppo|td3 --env
         /// half-cheetah|ant ...`) and writes it as an animated GIF of stick drawings.
         Rollout {
             /// Run folder with a checkpoint.
@@ -331,7 +331,7 @@ mod mujoco_cmd {
                 "positive integers",
             ));
         }
-        let (config, mut ppo) = metarl_lab::train::load_learner(run)?;
+        let (config, mut policy) = metarl_lab::train::load_policy(run)?;
         let trained = config.env_name()?.to_string();
         let kind = Kind::from_name(&trained).map_err(|_| {
             Error::Usage(format!(
@@ -379,7 +379,7 @@ mod mujoco_cmd {
         let (mut frames, mut steps, mut ret) = (1usize, 0usize, 0.0f64);
         let delay = (every as f64 * env.dt() * 100.0).round().max(2.0) as u16;
         while steps < max_steps {
-            let info = match ppo.act_deterministic(&obs)? {
+            let info = match policy.act(&obs)? {
                 ActionBatch::Continuous(act) => env.step(ActionRef::Continuous(&act), &mut obs)?,
                 ActionBatch::Discrete(_) => {
                     return Err(Error::Other(format!("{trained} takes continuous actions")));

@@ -66,6 +66,9 @@ pub enum Format {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    if !matches!(cli.command, Command::Demo(_)) {
+        die_quietly_on_closed_stdout();
+    }
     let result = match cli.command {
         Command::Gridworld(cmd) => gridworld::run(*cmd),
         Command::Env(args) => env_cmd::run(args),
@@ -82,6 +85,18 @@ fn main() -> ExitCode {
             eprintln!("error: {e}");
             ExitCode::from(e.exit_code() as u8)
         }
+    }
+}
+
+/// `metarl bench ... --format json | head` closes stdout early; Rust ignores SIGPIPE, so the
+/// next `println!` would panic with a backtrace. Restoring the default action ends the
+/// program silently instead, as `cat` or `grep` do. Not for `demo`: a browser hanging up
+/// mid-response must not kill the server.
+fn die_quietly_on_closed_stdout() {
+    #[cfg(unix)]
+    // SAFETY: `signal` with SIG_DFL installs no handler code; it runs before any thread starts.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
 }
 

@@ -95,3 +95,29 @@ fn bench_nn_runs_the_full_td3_update() {
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("td3-update"));
 }
+
+/// `metarl bench ... | head -1`: when the reader has gone, the program ends as `cat` does (by
+/// SIGPIPE, nothing on stderr) rather than panicking with a backtrace.
+#[cfg(unix)]
+#[test]
+fn a_closed_stdout_ends_the_program_quietly() {
+    use std::os::unix::process::ExitStatusExt;
+    // A pipe whose only reader is closed before the program starts.
+    let (reader, writer) = std::io::pipe().unwrap();
+    drop(reader);
+    let o = Command::new(env!("CARGO_BIN_EXE_metarl"))
+        .args([
+            "bench", "env", "--env", "cartpole", "--envs", "2", "--steps", "50",
+        ])
+        .args(["--format", "json"])
+        .stdout(writer)
+        .output()
+        .unwrap();
+    // 13 is SIGPIPE on Linux and the BSDs.
+    assert_eq!(o.status.signal(), Some(13), "{:?}", o.status);
+    assert!(
+        o.stderr.is_empty(),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+}

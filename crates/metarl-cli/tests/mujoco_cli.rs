@@ -169,3 +169,83 @@ fn render_writes_a_png_and_rejects_a_bad_scale() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("task.scales"));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_td3_run_rolls_out_like_its_evaluation() {
+    // A tiny TD3 run (its actor barely trained): what matters is that the rollout plays the
+    // run's own deterministic actor, so its return equals `metarl eval`'s for the same episode.
+    let dir = tmp("td3");
+    let out = dir.join("run");
+    let o = metarl(
+        &[
+            "train",
+            "td3",
+            "--env",
+            "half-cheetah",
+            "--total-steps",
+            "600",
+            "--seed",
+            "4",
+            "--set",
+            "steps_per_iteration=200",
+            "--set",
+            "eval_episodes=0",
+            "--set",
+            "td3.learning_starts=400",
+            "--set",
+            "td3.batch_size=32",
+            "--set",
+            "td3.buffer_size=1000",
+            "--set",
+            "td3.hidden=[32]",
+            "--quiet",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        &dir,
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let gif = dir.join("td3.gif");
+    let o = metarl(
+        &[
+            "env",
+            "half-cheetah",
+            "rollout",
+            "--run",
+            out.to_str().unwrap(),
+            "--seed",
+            "7",
+            "--max-steps",
+            "1000",
+            "--every",
+            "50",
+            "--format",
+            "json",
+            "--out",
+            gif.to_str().unwrap(),
+        ],
+        &dir,
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(r["steps"], 1000);
+    assert_eq!(r["frames"], 21);
+    let o = metarl(
+        &[
+            "eval",
+            "--run",
+            out.to_str().unwrap(),
+            "--episodes",
+            "1",
+            "--seed",
+            "7",
+            "--format",
+            "json",
+        ],
+        &dir,
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let e: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(r["episode_return"], e["mean_return"], "{e}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

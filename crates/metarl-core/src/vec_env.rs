@@ -8,6 +8,8 @@
 use crate::env::{ActionRef, Env};
 use crate::{Error, Result, Space, Task, derive_seed};
 use serde::{Deserialize, Serialize};
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// A batch of actions, one per copy, in copy order.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -77,7 +79,7 @@ struct Lane<'a, E> {
 
 type LaneFn<'f, E> = dyn Fn(usize, &mut Lane<'_, E>) -> Result<()> + Sync + 'f;
 
-impl<E> Lanes<'_, E> {
+impl<'a, E> Lanes<'a, E> {
     fn len(&self) -> usize {
         self.envs.len()
     }
@@ -101,6 +103,22 @@ impl<E> Lanes<'_, E> {
                 slots: s_b,
             },
         )
+    }
+
+    /// One [`Lane`] per copy of the range, in order.
+    fn into_lanes(self, d: usize) -> Vec<Lane<'a, E>> {
+        self.envs
+            .iter_mut()
+            .zip(self.obs.chunks_mut(d.max(1)))
+            .zip(self.final_obs.chunks_mut(d.max(1)))
+            .zip(self.slots.iter_mut())
+            .map(|(((env, obs), final_obs), slot)| Lane {
+                env,
+                obs,
+                final_obs,
+                slot,
+            })
+            .collect()
     }
 
     /// Runs `f` on every copy of the range in order, storing each copy's error in its slot.
@@ -534,6 +552,12 @@ impl<E: Env> VecEnv<E> {
         }
     }
 
+    /// Runs `f` on every copy. Thread `b` owns the `b`-th contiguous block of copies and steps
+    /// them first (so a copy's simulator state stays in one core's cache); a thread whose
+    /// block is done takes unclaimed copies from the other blocks, so one slow copy (an Ant
+    /// step with many contacts) does not leave the other core idle until the lock-step ends.
+    /// Every copy is claimed exactly once through its block's counter, and nothing a copy
+    /// computes depends on the thread that runs it.
     fn dispatch(&mut self, d: usize, f: &LaneFn<'_, E>) {
         let lanes = Lanes {
             envs: &mut self.envs,
@@ -542,23 +566,63 @@ impl<E: Env> VecEnv<E> {
             slots: &mut self.slots,
         };
         let blocks = self.blocks;
-        match &self.pool {
-            None => lanes.run(0, d, f),
-            Some(pool) => pool.in_place_scope(|scope| {
-                let n = lanes.len();
-                let (base, extra) = (n / blocks, n % blocks);
-                let mut rest = lanes;
-                let mut start = 0;
-                for b in 0..blocks - 1 {
-                    let size = base + usize::from(b < extra);
-                    let (head, tail) = rest.split_at(size, d);
-                    scope.spawn(move |_| head.run(start, d, f));
-                    rest = tail;
-                    start += size;
-                }
-                rest.run(start, d, f);
-            }),
+        let Some(pool) = &self.pool else {
+            return lanes.run(0, d, f);
+        };
+        let n = lanes.len();
+        let (base, extra) = (n / blocks, n % blocks);
+        let mut queues = Vec::with_capacity(blocks);
+        let mut rest = lanes;
+        let mut start = 0;
+        for b in 0..blocks {
+            let size = base + usize::from(b < extra);
+            let (head, tail) = rest.split_at(size, d);
+            queues.push(Queue::new(start, head.into_lanes(d)));
+            rest = tail;
+            start += size;
         }
+        let queues = &queues;
+        let work = move |own: usize| {
+            for k in 0..blocks {
+                let q = &queues[(own + k) % blocks];
+                while let Some((i, mut lane)) = q.claim() {
+                    let r = f(i, &mut lane);
+                    lane.slot.error = r.err();
+                }
+            }
+        };
+        pool.in_place_scope(|scope| {
+            for b in 0..blocks - 1 {
+                scope.spawn(move |_| work(b));
+            }
+            work(blocks - 1);
+        });
+    }
+}
+
+/// The copies of one block, claimed one at a time by whichever thread gets there first.
+struct Queue<'a, E> {
+    start: usize,
+    next: AtomicUsize,
+    lanes: Vec<Mutex<Option<Lane<'a, E>>>>,
+}
+
+impl<'a, E> Queue<'a, E> {
+    fn new(start: usize, lanes: Vec<Lane<'a, E>>) -> Self {
+        Queue {
+            start,
+            next: AtomicUsize::new(0),
+            lanes: lanes.into_iter().map(|l| Mutex::new(Some(l))).collect(),
+        }
+    }
+
+    /// The next unclaimed copy (its global index and buffers), or `None` when all are taken.
+    fn claim(&self) -> Option<(usize, Lane<'a, E>)> {
+        let j = self.next.fetch_add(1, Ordering::Relaxed);
+        let slot = self.lanes.get(j)?;
+        // The counter hands out each index once, so this lock is never contended.
+        let lane = slot.lock().unwrap_or_else(|e| e.into_inner()).take()?;
+        Some((self.start + j, lane))
     }
 }
 
@@ -725,6 +789,68 @@ mod tests {
             assert_eq!(e, e1, "{threads} threads");
         }
         assert!(e1.len() > 10);
+    }
+
+    /// A walk whose copy 0 is slow, recording which thread stepped which copy.
+    struct Timed {
+        walk: Walk,
+        index: usize,
+        log: std::sync::Arc<Mutex<Vec<(usize, std::thread::ThreadId)>>>,
+    }
+
+    impl Env for Timed {
+        fn name(&self) -> &str {
+            "timed"
+        }
+        fn observation_space(&self) -> &Space {
+            self.walk.observation_space()
+        }
+        fn action_space(&self) -> &Space {
+            self.walk.action_space()
+        }
+        fn reset(&mut self, seed: Option<u64>, obs: &mut [f32]) -> Result<()> {
+            self.walk.reset(seed, obs)
+        }
+        fn step(&mut self, action: ActionRef<'_>, obs: &mut [f32]) -> Result<StepInfo> {
+            if self.index == 0 {
+                std::thread::sleep(std::time::Duration::from_millis(30));
+            }
+            let me = std::thread::current().id();
+            self.log.lock().unwrap().push((self.index, me));
+            self.walk.step(action, obs)
+        }
+    }
+
+    #[test]
+    fn an_idle_thread_takes_copies_a_slow_one_has_not_started() {
+        // Copies 0 and 1 are thread A's, 2 and 3 thread B's. Copy 0 sleeps 30 ms per step, so
+        // B finishes its own half long before A gets to copy 1 and steps copy 1 itself.
+        let log = std::sync::Arc::new(Mutex::new(Vec::new()));
+        let mut v = VecEnv::from_fn(4, 2, |i| {
+            Ok(Timed {
+                walk: Walk::new(1000),
+                index: i,
+                log: log.clone(),
+            })
+        })
+        .unwrap();
+        v.reset(1).unwrap();
+        let steps = 10;
+        for _ in 0..steps {
+            v.step(Actions::Continuous(&[0.0; 4])).unwrap();
+        }
+        let log = log.lock().unwrap();
+        assert_eq!(log.len(), 4 * steps, "every copy stepped once per step");
+        let thread_of = |copy: usize| -> Vec<std::thread::ThreadId> {
+            log.iter().filter(|e| e.0 == copy).map(|e| e.1).collect()
+        };
+        let (slow, next) = (thread_of(0), thread_of(1));
+        let taken = slow.iter().zip(&next).filter(|(a, b)| a != b).count();
+        // Any scheduling noise leaves B well ahead within 30 ms; require it in most steps.
+        assert!(
+            taken >= steps / 2,
+            "copy 1 taken over in {taken} of {steps} steps"
+        );
     }
 
     #[test]

@@ -25,7 +25,7 @@ use crate::progress;
 use crate::run::RunDir;
 use crate::tensorboard::EventWriter;
 use metarl_algos::dqn::{Dqn, DqnConfig};
-use metarl_algos::ppo::{EvalStats, Ppo, PpoConfig};
+use metarl_algos::ppo::{ActionBatch, EvalStats, Ppo, PpoConfig};
 use metarl_algos::td3::{Td3, Td3Config};
 use metarl_core::validate::{Validate, at_least, one_of};
 use metarl_core::vec_env::{VecEnv, VecEnvSnapshot};
@@ -992,6 +992,58 @@ pub fn load_learner(run_dir: &Path) -> Result<(TrainConfig, Ppo)> {
     Ok((config, ppo))
 }
 
+/// The deterministic policy of a run folder's checkpoint, whichever learner trained it: PPO's
+/// mean action clipped into the box (or its most likely class), TD3's actor, DQN's greedy
+/// action. What `env ... rollout`, `env reach render` and Python's `load_run` play.
+pub struct RunPolicy(Learner);
+
+impl RunPolicy {
+    /// The learner that trained it: `ppo`, `dqn` or `td3`.
+    pub fn algo(&self) -> &'static str {
+        match &self.0 {
+            Learner::Ppo(_) => "ppo",
+            Learner::Dqn(_) => "dqn",
+            Learner::Td3(_) => "td3",
+        }
+    }
+
+    /// Deterministic actions for `obs` (`rows * obs_dim`, raw observations as the env gives
+    /// them; a PPO learner applies its own normalisation statistics without updating them).
+    pub fn act(&mut self, obs: &[f32]) -> Result<ActionBatch> {
+        match &mut self.0 {
+            Learner::Ppo(l) => l.act_deterministic(obs),
+            Learner::Dqn(l) => Ok(ActionBatch::Discrete(l.greedy_actions(obs)?)),
+            Learner::Td3(l) => Ok(ActionBatch::Continuous(l.act_deterministic(obs)?)),
+        }
+    }
+
+    /// The PPO learner, if PPO trained the run (its parameters and statistics).
+    pub fn ppo(&self) -> Option<&Ppo> {
+        match &self.0 {
+            Learner::Ppo(l) => Some(l),
+            _ => None,
+        }
+    }
+
+    /// Fingerprint of the learner's parameters (as `metarl train` prints it).
+    pub fn fingerprint(&self) -> u64 {
+        self.0.fingerprint()
+    }
+}
+
+/// Loads the policy of a run folder's checkpoint, whichever learner trained it.
+pub fn load_policy(run_dir: &Path) -> Result<(TrainConfig, RunPolicy)> {
+    let (config, ck) = open_checkpoint(run_dir)?;
+    let env = config.make_env()?;
+    let learner = Learner::load(
+        &config.algo,
+        &ck,
+        env.observation_space(),
+        env.action_space(),
+    )?;
+    Ok((config, RunPolicy(learner)))
+}
+
 /// Evaluates the checkpointed policy of a run folder (any learner) deterministically for
 /// `episodes` episodes (episode `e` reset with `derive_seed(seed, [e])`; DQN acts greedily).
 pub fn eval_run(run_dir: &Path, episodes: usize, seed: u64) -> Result<EvalStats> {
@@ -1215,6 +1267,17 @@ mod tests {
             assert_eq!(rows(&a).len(), 13);
             let ev = eval_run(&a, 2, 3).unwrap();
             assert_eq!(ev.episodes, 2);
+            // The run's policy, loaded for playing, acts as the evaluation's learner does.
+            let (cfg_a, mut policy) = load_policy(&a).unwrap();
+            assert_eq!(policy.algo(), algo);
+            assert_eq!(hex(policy.fingerprint()), full.params_fingerprint);
+            assert!(policy.ppo().is_none());
+            let mut env = cfg_a.make_env().unwrap();
+            let max = env.max_episode_steps().unwrap_or(1000);
+            let replay =
+                metarl_algos::eval::evaluate_policy(env.as_mut(), 2, 3, max, |o| policy.act(o))
+                    .unwrap();
+            assert_eq!(replay, ev, "{algo}");
             std::fs::remove_dir_all(&a).unwrap();
             std::fs::remove_dir_all(&b).unwrap();
         }

@@ -8,9 +8,10 @@
 
 use crate::convert::{PyRes, dict_to_table, f32_bytes, f32_from};
 use crate::jobs::PyExecutor;
-use metarl_algos::ppo::{ActionBatch, Ppo};
+use metarl_algos::ppo::ActionBatch;
 use metarl_core::{Error, Result};
 use metarl_lab::config::Layer;
+use metarl_lab::train::RunPolicy;
 use metarl_lab::{
     gridworld, meta_train, study_grasp, study_morphology, study_reach, train as lab_train,
 };
@@ -419,7 +420,7 @@ pub fn resolve_meta_config(config: &Bound<'_, PyAny>, set: Vec<String>) -> PyRes
 /// A trained policy loaded from a run folder's checkpoint.
 #[pyclass(module = "metarl._core", name = "Policy")]
 pub struct PyPolicy {
-    ppo: Mutex<Ppo>,
+    policy: Mutex<RunPolicy>,
     run_dir: PathBuf,
     config_json: String,
 }
@@ -430,8 +431,8 @@ impl PyPolicy {
     /// boxes, a list of indices for discrete spaces.
     fn act<'py>(&self, py: Python<'py>, obs: &[u8]) -> PyResult<Bound<'py, PyAny>> {
         let o = f32_from(obs, "observations")?;
-        let mut ppo = self.ppo.lock().unwrap_or_else(|p| p.into_inner());
-        Ok(match ppo.act_deterministic(&o).py()? {
+        let mut policy = self.policy.lock().unwrap_or_else(|p| p.into_inner());
+        Ok(match policy.act(&o).py()? {
             ActionBatch::Continuous(v) => PyBytes::new(py, &f32_bytes(&v)).into_any(),
             ActionBatch::Discrete(v) => v.into_pyobject(py)?.into_any(),
         })
@@ -452,15 +453,31 @@ impl PyPolicy {
             .py()
     }
 
-    /// The policy and value parameters as float32 bytes, and the fingerprint (16 hex digits).
-    fn params<'py>(&self, py: Python<'py>) -> (Bound<'py, PyBytes>, Bound<'py, PyBytes>, String) {
-        let ppo = self.ppo.lock().unwrap_or_else(|p| p.into_inner());
+    /// The learner that trained the run: `ppo`, `dqn` or `td3`.
+    #[getter]
+    fn algo(&self) -> &'static str {
+        self.policy.lock().unwrap_or_else(|p| p.into_inner()).algo()
+    }
+
+    /// The policy and value parameters as float32 bytes, and the fingerprint (16 hex digits);
+    /// PPO runs only (DQN and TD3 have no policy/value pair).
+    fn params<'py>(
+        &self,
+        py: Python<'py>,
+    ) -> PyResult<(Bound<'py, PyBytes>, Bound<'py, PyBytes>, String)> {
+        let policy = self.policy.lock().unwrap_or_else(|p| p.into_inner());
+        let ppo = policy.ppo().ok_or_else(|| {
+            PyValueError::new_err(format!(
+                "params() returns PPO's policy and value parameters; this run trained {}",
+                policy.algo()
+            ))
+        })?;
         let p = ppo.params();
-        (
+        Ok((
             PyBytes::new(py, &f32_bytes(&p.policy)),
             PyBytes::new(py, &f32_bytes(&p.value)),
             format!("{:016x}", p.fingerprint()),
-        )
+        ))
     }
 }
 
@@ -476,9 +493,9 @@ pub fn load_run<'py>(py: Python<'py>, run_dir: PathBuf) -> PyResult<(String, Bou
         return Ok(("meta-train".into(), s.into_pyobject(py)?.into_any()));
     }
     if dir.join(lab_train::CHECKPOINT).is_file() {
-        let (cfg, ppo) = py.detach(|| lab_train::load_learner(dir)).py()?;
+        let (cfg, policy) = py.detach(|| lab_train::load_policy(dir)).py()?;
         let policy = PyPolicy {
-            ppo: Mutex::new(ppo),
+            policy: Mutex::new(policy),
             run_dir: dir.to_path_buf(),
             config_json: json(&cfg).py()?,
         };
