@@ -38,7 +38,8 @@ pub struct GruWorkspace {
     x: Vec<f32>,
     /// `h_0 .. h_T` (`(T + 1) x B x H`); `h[0]` is the initial state.
     h: Vec<f32>,
-    /// Per step `[r, z, n]` after their nonlinearity (`T x B x 3H`).
+    /// Per step the planes `r`, `z`, `n` after their nonlinearity, each `B x H` (`T x 3 x B x
+    /// H`): the layout the vectorised gate loops read and write, with no reshuffle.
     gates: Vec<f32>,
     /// Per step `W_hn h + b_hn` (`T x B x H`), needed for the gradient of `r`.
     hn: Vec<f32>,
@@ -48,7 +49,7 @@ pub struct GruWorkspace {
     gh: Vec<f32>,
     /// Scratch: running `dL/dh` (`B x H`).
     dh: Vec<f32>,
-    /// Scratch: one step's gate pre-activations (`3 x B x H`).
+    /// Scratch: one step's gate-gradient planes (`4 x B x H`).
     pre: Vec<f32>,
 }
 
@@ -61,12 +62,13 @@ impl GruWorkspace {
 
 dispatch! {
     /// The gates and the next state of one step for every sequence of the batch, from the
-    /// input and hidden projections (`batch x 3H` each); `scratch` holds `3 x batch x H`.
-    /// Compiled for the widest vector unit (the gate loop was a quarter of an MQL update as
-    /// scalar code). The pre-activations are gathered into flat arrays first, so the
-    /// transcendental part runs over `batch x H` lanes rather than rows of `H` (8-30: too
-    /// short to fill a vector). [`tanh`] and [`sigmoid`] are branch-free and Rust does not
-    /// contract or reorder float operations, so every lane computes the scalar code's bits.
+    /// input and hidden projections (`batch x 3H` each); `gates` receives the planes `r`,
+    /// `z`, `n` (`3 x batch x H`). Compiled for the widest vector unit (the gate loop was a
+    /// quarter of an MQL update as scalar code). The pre-activations are gathered into the
+    /// planes first, so the transcendental part runs over `batch x H` lanes rather than rows
+    /// of `H` (8-30: too short to fill a vector). [`tanh`] and [`sigmoid`] are branch-free and
+    /// Rust does not contract or reorder float operations, so every lane computes the scalar
+    /// code's bits.
     fn gate_step(
         h: usize,
         gi_t: &[f32],
@@ -77,7 +79,6 @@ dispatch! {
         gates: &mut [f32],
         hn: &mut [f32],
         h_next: &mut [f32],
-        scratch: &mut [f32],
     ) = gate_step_impl;
 }
 
@@ -93,11 +94,10 @@ fn gate_step_impl(
     gates: &mut [f32],
     hn: &mut [f32],
     h_next: &mut [f32],
-    scratch: &mut [f32],
 ) {
     let g3 = 3 * h;
     let bh = hn.len();
-    let (pr, rest) = scratch[..3 * bh].split_at_mut(bh);
+    let (pr, rest) = gates[..3 * bh].split_at_mut(bh);
     let (pz, pn) = rest.split_at_mut(bh);
     let (b_ir, b_iz, b_in) = (&b_ih[..h], &b_ih[h..2 * h], &b_ih[2 * h..g3]);
     let (b_hr, b_hz, b_hn) = (&b_hh[..h], &b_hh[h..2 * h], &b_hh[2 * h..g3]);
@@ -119,14 +119,8 @@ fn gate_step_impl(
             hn_b[k] = gh_b[2 * h + k] + b_hn[k];
         }
     }
-    // 2. The nonlinearities and the new state over all batch x H lanes at once.
-    let (pr, pz, pn, hn, h_prev) = (
-        &mut pr[..bh],
-        &mut pz[..bh],
-        &mut pn[..bh],
-        &hn[..bh],
-        &h_prev[..bh],
-    );
+    // 2. The nonlinearities and the new state over all batch x H lanes at once, in place.
+    let (hn, h_prev) = (&hn[..bh], &h_prev[..bh]);
     let h_next = &mut h_next[..bh];
     for j in 0..bh {
         let r = sigmoid(pr[j]);
@@ -137,15 +131,41 @@ fn gate_step_impl(
         pn[j] = n;
         h_next[j] = (1.0 - z) * n + z * h_prev[j];
     }
-    // 3. The gates in the layout backward reads (`batch x [r, z, n]`).
-    for (gate_b, ((r, z), n)) in gates.chunks_exact_mut(g3).zip(
-        pr.chunks_exact(h)
-            .zip(pz.chunks_exact(h))
-            .zip(pn.chunks_exact(h)),
-    ) {
-        gate_b[..h].copy_from_slice(r);
-        gate_b[h..2 * h].copy_from_slice(z);
-        gate_b[2 * h..].copy_from_slice(n);
+}
+
+dispatch! {
+    /// The gradients of one step's gate pre-activations from `dL/dh'` (`dh`, replaced by its
+    /// direct part `dL/dh' * z`), over all `batch x H` lanes at once like [`gate_step`];
+    /// `planes` receives `da_r`, `da_z`, `da_n` and `da_n * r` (`4 x batch x H`).
+    fn gate_grad(
+        gates: &[f32],
+        hn: &[f32],
+        h_prev: &[f32],
+        dh: &mut [f32],
+        planes: &mut [f32],
+    ) = gate_grad_impl;
+}
+
+#[inline(always)]
+fn gate_grad_impl(gates: &[f32], hn: &[f32], h_prev: &[f32], dh: &mut [f32], planes: &mut [f32]) {
+    let bh = dh.len();
+    let (r, z, n) = (&gates[..bh], &gates[bh..2 * bh], &gates[2 * bh..3 * bh]);
+    let (hn, h_prev) = (&hn[..bh], &h_prev[..bh]);
+    let (a_r, rest) = planes[..4 * bh].split_at_mut(bh);
+    let (a_z, rest) = rest.split_at_mut(bh);
+    let (a_n, a_nr) = rest.split_at_mut(bh);
+    for j in 0..bh {
+        let (r, z, n) = (r[j], z[j], n[j]);
+        let d = dh[j];
+        let dn = d * (1.0 - z);
+        let dz = d * (h_prev[j] - n);
+        let da_n = dn * (1.0 - n * n);
+        a_r[j] = da_n * hn[j] * r * (1.0 - r);
+        a_z[j] = dz * z * (1.0 - z);
+        a_n[j] = da_n;
+        a_nr[j] = da_n * r;
+        // The direct path h -> h' through the update gate.
+        dh[j] = d * z;
     }
 }
 
@@ -250,7 +270,7 @@ impl Gru {
         grow(&mut ws.gi, steps * batch * 3 * h);
         grow(&mut ws.gh, batch * 3 * h);
         grow(&mut ws.dh, batch * h);
-        grow(&mut ws.pre, 3 * batch * h);
+        grow(&mut ws.pre, 4 * batch * h);
     }
 
     /// Runs the cell over `steps` steps of `batch` sequences from the initial state `h0`
@@ -280,12 +300,42 @@ impl Gru {
         self.reserve(ws, steps, batch);
         ws.steps = steps;
         ws.batch = batch;
+        ws.x[..inputs.len()].copy_from_slice(inputs);
+        ws.h[..batch * h].copy_from_slice(h0);
+        self.run(params, ws)
+    }
+
+    /// The input buffer of `ws` for a [`Gru::forward_staged`] over `steps` steps of `batch`
+    /// sequences (`steps x batch x input`, to be filled completely): a caller that builds
+    /// its inputs anyway (a transposition, say) writes them here instead of copying them in.
+    pub fn stage_inputs<'w>(
+        &self,
+        ws: &'w mut GruWorkspace,
+        steps: usize,
+        batch: usize,
+    ) -> &'w mut [f32] {
+        self.reserve(ws, steps, batch);
+        ws.steps = steps;
+        ws.batch = batch;
+        &mut ws.x[..steps * batch * self.input]
+    }
+
+    /// [`Gru::forward`] over the inputs staged with [`Gru::stage_inputs`], from a zero initial
+    /// state.
+    pub fn forward_staged<'w>(&self, params: &[f32], ws: &'w mut GruWorkspace) -> &'w [f32] {
+        self.check_params(params.len(), "params");
+        ws.h[..ws.batch * self.hidden].fill(0.0);
+        self.run(params, ws)
+    }
+
+    /// The recurrence over `ws.x` from `ws.h[0]` (sizes reserved and recorded in `ws`).
+    fn run<'w>(&self, params: &[f32], ws: &'w mut GruWorkspace) -> &'w [f32] {
+        let (i, h) = (self.input, self.hidden);
+        let (steps, batch) = (ws.steps, ws.batch);
         let [wi, wh, bi, bh, end] = self.blocks();
         let (w_ih, w_hh) = (&params[wi..wh], &params[wh..bi]);
         let (b_ih, b_hh) = (&params[bi..bh], &params[bh..end]);
         let (g3, bh_len) = (3 * h, batch * h);
-        ws.x[..inputs.len()].copy_from_slice(inputs);
-        ws.h[..bh_len].copy_from_slice(h0);
         // All input projections in one product: they do not depend on the recurrence.
         let gi = &mut ws.gi[..steps * batch * g3];
         gemm(
@@ -293,7 +343,7 @@ impl Gru {
             i,
             g3,
             1.0,
-            inputs,
+            &ws.x[..steps * batch * i],
             Op::N,
             w_ih,
             Op::T,
@@ -309,8 +359,7 @@ impl Gru {
             let gates = &mut ws.gates[t * batch * g3..(t + 1) * batch * g3];
             let hn = &mut ws.hn[t * bh_len..(t + 1) * bh_len];
             let gi_t = &ws.gi[t * batch * g3..(t + 1) * batch * g3];
-            let pre = &mut ws.pre[..3 * bh_len];
-            gate_step(h, gi_t, gh, b_ih, b_hh, h_prev, gates, hn, h_next, pre);
+            gate_step(h, gi_t, gh, b_ih, b_hh, h_prev, gates, hn, h_next);
         }
         ws.outputs(h)
     }
@@ -370,27 +419,24 @@ impl Gru {
             // `gi` now receives the gradient w.r.t. the input projections of step t.
             let dgi = &mut ws.gi[t * batch * g3..(t + 1) * batch * g3];
             let dgh = &mut ws.gh[..batch * g3];
-            for b in 0..batch {
-                let gate_b = &gates[b * g3..(b + 1) * g3];
-                for k in 0..h {
-                    let (r, z, n) = (gate_b[k], gate_b[h + k], gate_b[2 * h + k]);
-                    let idx = b * h + k;
-                    let d = dh[idx];
-                    let dn = d * (1.0 - z);
-                    let dz = d * (h_prev[idx] - n);
-                    let da_n = dn * (1.0 - n * n);
-                    let da_r = da_n * hn[idx] * r * (1.0 - r);
-                    let da_z = dz * z * (1.0 - z);
-                    let o = b * g3;
-                    dgi[o + k] = da_r;
-                    dgi[o + h + k] = da_z;
-                    dgi[o + 2 * h + k] = da_n;
-                    dgh[o + k] = da_r;
-                    dgh[o + h + k] = da_z;
-                    dgh[o + 2 * h + k] = da_n * r;
-                    // The direct path h -> h' through the update gate.
-                    dh[idx] = d * z;
-                }
+            let planes = &mut ws.pre[..4 * bh_len];
+            gate_grad(gates, hn, h_prev, dh, planes);
+            // Back into the rows (`batch x [r, z, n]`) the products below read.
+            let (a_r, rest) = planes.split_at(bh_len);
+            let (a_z, rest) = rest.split_at(bh_len);
+            let (a_n, a_nr) = rest.split_at(bh_len);
+            for (b, (dgi_b, dgh_b)) in dgi
+                .chunks_exact_mut(g3)
+                .zip(dgh.chunks_exact_mut(g3))
+                .enumerate()
+            {
+                let lanes = b * h..(b + 1) * h;
+                dgi_b[..h].copy_from_slice(&a_r[lanes.clone()]);
+                dgi_b[h..2 * h].copy_from_slice(&a_z[lanes.clone()]);
+                dgi_b[2 * h..].copy_from_slice(&a_n[lanes.clone()]);
+                dgh_b[..h].copy_from_slice(&a_r[lanes.clone()]);
+                dgh_b[h..2 * h].copy_from_slice(&a_z[lanes.clone()]);
+                dgh_b[2 * h..].copy_from_slice(&a_nr[lanes]);
             }
             // dW_hh += dGhᵀ h_prev; db_hh += colsum(dGh); dh_prev += dGh W_hh
             gemm(g3, batch, h, 1.0, dgh, Op::T, h_prev, Op::N, 1.0, gw_hh);
@@ -477,6 +523,28 @@ mod tests {
             out.extend_from_slice(&hs);
         }
         out
+    }
+
+    #[test]
+    fn staged_inputs_give_forwards_bits() {
+        let (i, h, batch, steps) = (6, 5, 9, 4);
+        let gru = Gru::new(i, h).unwrap();
+        let mut p = gru.zeros();
+        gru.init_uniform(&mut p, &mut rng_from(8));
+        let x: Vec<f32> = (0..steps * batch * i)
+            .map(|j| (j as f32 * 0.29).cos())
+            .collect();
+        let mut ws = gru.workspace();
+        let want = gru
+            .forward(&p, &x, &vec![0.0; batch * h], steps, &mut ws)
+            .to_vec();
+        // A workspace that last ran something larger, with another initial state.
+        let mut staged = gru.workspace();
+        gru.forward(&p, &[0.5; 7 * 11 * 6], &[0.3; 11 * 5], 7, &mut staged);
+        gru.stage_inputs(&mut staged, steps, batch)
+            .copy_from_slice(&x);
+        let got = gru.forward_staged(&p, &mut staged).to_vec();
+        assert_eq!(got, want);
     }
 
     #[test]

@@ -812,6 +812,13 @@ impl Td3Agent {
         self.counters.target_updates += 1;
     }
 
+    /// Whether the next [`Td3Agent::update`] also steps the actor (and the targets): a caller
+    /// that computes the actor's own features ([`Td3Batch::actor_obs`]) can skip them
+    /// otherwise.
+    pub fn actor_update_due(&self) -> bool {
+        self.counters.critic_updates % self.config.policy_frequency == 0
+    }
+
     /// One TD3 update on `batch`: the critic step, then, every `policy_frequency` critic
     /// updates (the first, the `1 + policy_frequency`-th, ...: Fujimoto's `it %
     /// policy_freq == 0` with `it` counted from 0), the actor step on the same batch and the
@@ -822,7 +829,7 @@ impl Td3Agent {
         opts: &UpdateOptions<'_>,
         rng: &mut Rng,
     ) -> Result<UpdateStats> {
-        let due = self.counters.critic_updates % self.config.policy_frequency == 0;
+        let due = self.actor_update_due();
         let critic = self.update_critics(batch, opts, rng)?;
         let actor = if due {
             let st = self.update_actor(batch.obs, batch.actor_obs, opts)?;

@@ -53,7 +53,6 @@ pub struct ContextEncoder {
 #[derive(Clone, Debug, Default)]
 pub struct ContextWorkspace {
     gru: GruWorkspace,
-    time_major: Vec<f32>,
     batch: usize,
     out: Vec<f32>,
 }
@@ -110,17 +109,15 @@ impl ContextEncoder {
         );
         let batch = histories.len() / (h * d);
         ws.batch = batch;
-        ws.time_major.resize(histories.len(), 0.0);
+        // Transposed straight into the GRU's own input buffer.
+        let time_major = self.gru.stage_inputs(&mut ws.gru, h, batch);
         for b in 0..batch {
             for t in 0..h {
                 let src = &histories[(b * h + t) * d..(b * h + t + 1) * d];
-                ws.time_major[(t * batch + b) * d..(t * batch + b + 1) * d].copy_from_slice(src);
+                time_major[(t * batch + b) * d..(t * batch + b + 1) * d].copy_from_slice(src);
             }
         }
-        let h0 = vec![0.0f32; batch * c];
-        let all = self
-            .gru
-            .forward(params, &ws.time_major, &h0, h, &mut ws.gru);
+        let all = self.gru.forward_staged(params, &mut ws.gru);
         ws.out.clear();
         ws.out.extend_from_slice(&all[(h - 1) * batch * c..]);
         &ws.out

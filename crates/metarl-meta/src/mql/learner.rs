@@ -294,8 +294,13 @@ impl MqlNets {
         let [fc, fa, fnc, fna] = &mut self.feats;
         let ctx = e.net.forward(&e.critic, &b.history, &mut e.ws_c);
         ContextEncoder::concat(&b.obs, d, ctx, c, fc);
-        let ctx = e.net.forward(&e.actor, &b.history, &mut e.ws_a);
-        ContextEncoder::concat(&b.obs, d, ctx, c, fa);
+        // The actor's context of the states is read only by the delayed actor step (a GRU
+        // pass of the batch's histories saved on every other update).
+        let actor_due = self.agent.actor_update_due();
+        if actor_due {
+            let ctx = e.net.forward(&e.actor, &b.history, &mut e.ws_a);
+            ContextEncoder::concat(&b.obs, d, ctx, c, fa);
+        }
         let ctx = e.net.forward(&e.critic_t, &b.next_history, &mut e.ws_t);
         ContextEncoder::concat(&b.next_obs, d, ctx, c, fnc);
         let ctx = e.net.forward(&e.actor_t, &b.next_history, &mut e.ws_t);
@@ -306,10 +311,11 @@ impl MqlNets {
             rewards: &b.rewards,
             next_obs: fnc,
             terminated: &b.terminated,
-            actor_obs: Some(fa),
+            actor_obs: actor_due.then_some(fa.as_slice()),
             actor_next_obs: Some(fna),
         };
         let st = self.agent.update(&batch, &opts, rng)?;
+        debug_assert_eq!(st.actor.is_some(), actor_due);
         // The critics' TD loss trains the critics' encoder.
         ContextEncoder::split_input_grad(self.agent.critic_feature_grad(), d, c, &mut e.gctx);
         e.grad.clear();
