@@ -18,6 +18,7 @@
 pub mod dqn;
 pub mod eval;
 pub mod mtppo;
+mod offpolicy;
 pub mod ppo;
 pub mod replay;
 pub mod tabular;
@@ -36,4 +37,21 @@ pub fn fingerprint(vectors: &[&[f32]]) -> u64 {
         }
     }
     h
+}
+
+/// The error that stops training: a non-finite `quantity` at global step `step`.
+pub(crate) fn non_finite(quantity: impl Into<String>, step: u64) -> metarl_core::Error {
+    metarl_core::Error::NonFinite {
+        quantity: quantity.into(),
+        step,
+    }
+}
+
+/// `Ok` if every value of `xs` is finite; otherwise the [`non_finite`] error naming the first
+/// bad one (`what[i] (value x)`).
+pub(crate) fn check_finite(xs: &[f32], what: &str, step: u64) -> metarl_core::Result<()> {
+    match xs.iter().position(|x| !x.is_finite()) {
+        None => Ok(()),
+        Some(i) => Err(non_finite(format!("{what}[{i}] (value {})", xs[i]), step)),
+    }
 }

@@ -24,6 +24,10 @@ mod config;
 pub use config::{DqnConfig, TdLoss};
 
 use crate::eval::EvalStats;
+pub use crate::offpolicy::EpisodeStats;
+use crate::offpolicy::{Episode, SavedEpisode, matching_replay};
+use crate::{check_finite, non_finite};
+
 use crate::ppo::ActionBatch;
 use crate::replay::{ActionKind, Batch, ReplayBuffer, Transition};
 use metarl_core::rng::{below, unit_f64};
@@ -38,7 +42,6 @@ use serde::{Deserialize, Serialize};
 const STREAM_EXPLORE: u64 = 0;
 const STREAM_SAMPLE: u64 = 1;
 const STREAM_INIT: u64 = 2;
-const STREAM_ENV_RESET: u64 = 3;
 
 /// Learner counters (stored in checkpoints).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -64,19 +67,6 @@ pub struct UpdateStats {
     pub grad_norm: f64,
 }
 
-/// A finished episode of training.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct EpisodeStats {
-    /// Undiscounted return.
-    pub ret: f64,
-    /// Steps.
-    pub length: u64,
-    /// Whether the task's success criterion held at some step.
-    pub success: bool,
-    /// The global step at which it ended.
-    pub global_step: u64,
-}
-
 /// What one call of [`Dqn::step`] did.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct StepOutcome {
@@ -86,16 +76,6 @@ pub struct StepOutcome {
     pub update: Option<UpdateStats>,
     /// Epsilon used for this step's action.
     pub epsilon: f64,
-}
-
-/// The episode in progress (part of the learner's state, so a resume continues it).
-#[derive(Clone, Debug, Default, PartialEq)]
-struct Episode {
-    active: bool,
-    obs: Vec<f32>,
-    ret: f64,
-    length: u64,
-    success: bool,
 }
 
 /// Scratch buffers (not part of the learner's state).
@@ -120,25 +100,8 @@ struct SavedState {
     config: DqnConfig,
     seed: u64,
     counters: Counters,
-    episode_active: bool,
-    episode_obs: Vec<u32>,
-    episode_ret: u64,
-    episode_length: u64,
-    episode_success: bool,
-}
-
-fn non_finite(quantity: impl Into<String>, step: u64) -> Error {
-    Error::NonFinite {
-        quantity: quantity.into(),
-        step,
-    }
-}
-
-fn check_finite(xs: &[f32], what: &str, step: u64) -> Result<()> {
-    match xs.iter().position(|x| !x.is_finite()) {
-        None => Ok(()),
-        Some(i) => Err(non_finite(format!("{what}[{i}] (value {})", xs[i]), step)),
-    }
+    #[serde(flatten)]
+    episode: SavedEpisode,
 }
 
 /// Index of the largest value, the lowest index among ties (as the exact solvers break them).
@@ -489,18 +452,9 @@ impl Dqn {
     /// epsilon-greedily, stores the transition and learns (see [`Dqn::observe`]).
     pub fn step(&mut self, env: &mut dyn Env) -> Result<StepOutcome> {
         self.check_env(env)?;
-        let d = self.obs_dim;
-        if !self.episode.active {
-            let seed = (self.counters.global_step == 0 && self.counters.episodes == 0)
-                .then(|| derive_seed(self.seed, &[STREAM_ENV_RESET]));
-            self.episode.obs.resize(d, 0.0);
-            env.reset(seed, &mut self.episode.obs)?;
-            check_finite(&self.episode.obs, "observation", self.counters.global_step)?;
-            self.episode.active = true;
-            self.episode.ret = 0.0;
-            self.episode.length = 0;
-            self.episode.success = false;
-        }
+        let (d, c) = (self.obs_dim, self.counters);
+        self.episode
+            .start_if_idle(env, d, self.seed, c.global_step, c.episodes)?;
         let epsilon = self.epsilon();
         let obs = std::mem::take(&mut self.episode.obs);
         let a = self.act(&obs)?;
@@ -519,21 +473,11 @@ impl Dqn {
         self.episode.obs = next;
         self.scratch.next_obs = obs;
         let update = update?;
-        self.episode.ret += info.reward;
-        self.episode.length += 1;
-        self.episode.success |= info.success;
-        let episode = if info.done() {
-            self.episode.active = false;
-            self.counters.episodes += 1;
-            Some(EpisodeStats {
-                ret: self.episode.ret,
-                length: self.episode.length,
-                success: self.episode.success,
-                global_step: self.counters.global_step,
-            })
-        } else {
-            None
-        };
+        let episode = self.episode.advance(
+            &info,
+            &mut self.counters.episodes,
+            self.counters.global_step,
+        );
         Ok(StepOutcome {
             episode,
             update,
@@ -597,11 +541,7 @@ impl Dqn {
             config: self.config.clone(),
             seed: self.seed,
             counters: self.counters,
-            episode_active: self.episode.active,
-            episode_obs: self.episode.obs.iter().map(|x| x.to_bits()).collect(),
-            episode_ret: self.episode.ret.to_bits(),
-            episode_length: self.episode.length,
-            episode_success: self.episode.success,
+            episode: self.episode.saved(),
         };
         ck.set_json(&format!("{prefix}.state"), &st)
     }
@@ -618,36 +558,9 @@ impl Dqn {
         ck.read_vector(&format!("{prefix}.online"), &mut dqn.online)?;
         ck.read_vector(&format!("{prefix}.target"), &mut dqn.target)?;
         ck.restore_adam(&format!("{prefix}.adam"), &mut dqn.adam)?;
-        let replay = ReplayBuffer::load(ck, &format!("{prefix}.replay"))?;
-        if replay.capacity() != dqn.replay.capacity()
-            || replay.obs_dim() != dqn.obs_dim
-            || replay.action_kind() != dqn.replay.action_kind()
-        {
-            return Err(Error::Corrupt {
-                path: ck.source().to_path_buf(),
-                what: format!("replay buffer of `{prefix}` does not match its config"),
-            });
-        }
-        dqn.replay = replay;
-        let obs: Vec<f32> = st.episode_obs.iter().map(|b| f32::from_bits(*b)).collect();
-        if st.episode_active && obs.len() != dqn.obs_dim {
-            return Err(Error::Corrupt {
-                path: ck.source().to_path_buf(),
-                what: format!(
-                    "episode observation of `{prefix}` has {} values, expected {}",
-                    obs.len(),
-                    dqn.obs_dim
-                ),
-            });
-        }
+        dqn.replay = matching_replay(ck, prefix, &dqn.replay)?;
         dqn.counters = st.counters;
-        dqn.episode = Episode {
-            active: st.episode_active,
-            obs,
-            ret: f64::from_bits(st.episode_ret),
-            length: st.episode_length,
-            success: st.episode_success,
-        };
+        dqn.episode = Episode::restore(&st.episode, dqn.obs_dim, ck, prefix)?;
         Ok(dqn)
     }
 }

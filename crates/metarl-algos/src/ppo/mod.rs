@@ -31,6 +31,7 @@ pub use crate::eval::EvalStats;
 pub use buffer::{ActionBatch, RolloutBuffer};
 pub use config::PpoConfig;
 
+use crate::non_finite;
 use metarl_core::rng::below;
 use metarl_core::validate::Validate;
 use metarl_core::vec_env::{Actions, VecEnv};
@@ -231,13 +232,6 @@ fn check_params(params: &PpoParams, policy: usize, value: usize) -> Result<()> {
         }
     }
     Ok(())
-}
-
-fn non_finite(quantity: impl Into<String>, step: u64) -> Error {
-    Error::NonFinite {
-        quantity: quantity.into(),
-        step,
-    }
 }
 
 impl Ppo {

@@ -13,6 +13,7 @@
 
 use super::Td3Config;
 use crate::replay::Batch;
+use crate::{check_finite, non_finite};
 use metarl_core::validate::Validate;
 use metarl_core::{Error, Result, Rng, Space, derive_seed, rng_from};
 use metarl_nn::checkpoint::Checkpoint;
@@ -175,20 +176,6 @@ struct SavedAgent {
     low: Vec<u32>,
     high: Vec<u32>,
     counters: AgentCounters,
-}
-
-fn non_finite(quantity: impl Into<String>, step: u64) -> Error {
-    Error::NonFinite {
-        quantity: quantity.into(),
-        step,
-    }
-}
-
-pub(crate) fn check_finite(xs: &[f32], what: &str, step: u64) -> Result<()> {
-    match xs.iter().position(|x| !x.is_finite()) {
-        None => Ok(()),
-        Some(i) => Err(non_finite(format!("{what}[{i}] (value {})", xs[i]), step)),
-    }
 }
 
 /// Writes the rows `[a_i, b_i]` of two row-major matrices with `da` and `db` columns.

@@ -35,10 +35,12 @@ pub use agent::{
 };
 pub use config::Td3Config;
 
+use crate::check_finite;
 use crate::eval::EvalStats;
+pub use crate::offpolicy::EpisodeStats;
+use crate::offpolicy::{Episode, SavedEpisode, matching_replay};
 use crate::ppo::ActionBatch;
 use crate::replay::{ActionKind, Batch, ReplayBuffer, Transition};
-use agent::check_finite;
 use metarl_core::rng::unit_f64;
 use metarl_core::validate::Validate;
 use metarl_core::{ActionRef, Env, Error, Result, Space, derive_seed, rng_from};
@@ -51,7 +53,6 @@ use serde::{Deserialize, Serialize};
 const STREAM_EXPLORE: u64 = 0;
 const STREAM_UPDATE: u64 = 1;
 const STREAM_INIT: u64 = 2;
-const STREAM_ENV_RESET: u64 = 3;
 
 /// Learner counters (stored in checkpoints).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -60,19 +61,6 @@ pub struct Counters {
     pub global_step: u64,
     /// Episodes finished (terminated or truncated).
     pub episodes: u64,
-}
-
-/// A finished episode of training.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct EpisodeStats {
-    /// Undiscounted return.
-    pub ret: f64,
-    /// Steps.
-    pub length: u64,
-    /// Whether the task's success criterion held at some step.
-    pub success: bool,
-    /// The global step at which it ended.
-    pub global_step: u64,
 }
 
 /// What one call of [`Td3::step`] did.
@@ -84,27 +72,14 @@ pub struct StepOutcome {
     pub update: Option<UpdateStats>,
 }
 
-/// The episode in progress (part of the learner's state, so a resume continues it).
-#[derive(Clone, Debug, Default, PartialEq)]
-struct Episode {
-    active: bool,
-    obs: Vec<f32>,
-    ret: f64,
-    length: u64,
-    success: bool,
-}
-
 /// The learner's own state in checkpoints (floats as bit patterns).
 #[derive(Serialize, Deserialize)]
 struct SavedState {
     seed: u64,
     obs_dim: usize,
     counters: Counters,
-    episode_active: bool,
-    episode_obs: Vec<u32>,
-    episode_ret: u64,
-    episode_length: u64,
-    episode_success: bool,
+    #[serde(flatten)]
+    episode: SavedEpisode,
 }
 
 /// The TD3 learner on one environment; see the [module docs](self).
@@ -274,18 +249,9 @@ impl Td3 {
     /// (see [`Td3::act`]), stores the transition and learns (see [`Td3::observe`]).
     pub fn step(&mut self, env: &mut dyn Env) -> Result<StepOutcome> {
         self.check_env(env)?;
-        let d = self.obs_dim;
-        if !self.episode.active {
-            let seed = (self.counters.global_step == 0 && self.counters.episodes == 0)
-                .then(|| derive_seed(self.seed, &[STREAM_ENV_RESET]));
-            self.episode.obs.resize(d, 0.0);
-            env.reset(seed, &mut self.episode.obs)?;
-            check_finite(&self.episode.obs, "observation", self.counters.global_step)?;
-            self.episode.active = true;
-            self.episode.ret = 0.0;
-            self.episode.length = 0;
-            self.episode.success = false;
-        }
+        let (d, c) = (self.obs_dim, self.counters);
+        self.episode
+            .start_if_idle(env, d, self.seed, c.global_step, c.episodes)?;
         let obs = std::mem::take(&mut self.episode.obs);
         let action = self.act(&obs)?;
         let mut next = std::mem::take(&mut self.next_obs);
@@ -303,21 +269,11 @@ impl Td3 {
         self.episode.obs = next;
         self.next_obs = obs;
         let update = update?;
-        self.episode.ret += info.reward;
-        self.episode.length += 1;
-        self.episode.success |= info.success;
-        let episode = if info.done() {
-            self.episode.active = false;
-            self.counters.episodes += 1;
-            Some(EpisodeStats {
-                ret: self.episode.ret,
-                length: self.episode.length,
-                success: self.episode.success,
-                global_step: self.counters.global_step,
-            })
-        } else {
-            None
-        };
+        let episode = self.episode.advance(
+            &info,
+            &mut self.counters.episodes,
+            self.counters.global_step,
+        );
         Ok(StepOutcome { episode, update })
     }
 
@@ -379,11 +335,7 @@ impl Td3 {
                 seed: self.seed,
                 obs_dim: self.obs_dim,
                 counters: self.counters,
-                episode_active: self.episode.active,
-                episode_obs: self.episode.obs.iter().map(|x| x.to_bits()).collect(),
-                episode_ret: self.episode.ret.to_bits(),
-                episode_length: self.episode.length,
-                episode_success: self.episode.success,
+                episode: self.episode.saved(),
             },
         )
     }
@@ -420,33 +372,10 @@ impl Td3 {
                 agent.action_high()
             )));
         }
-        let replay = ReplayBuffer::load(ck, &format!("{prefix}.replay"))?;
-        if replay.capacity() != td3.replay.capacity()
-            || replay.obs_dim() != td3.obs_dim
-            || replay.action_kind() != td3.replay.action_kind()
-        {
-            return Err(corrupt(format!(
-                "replay buffer of `{prefix}` does not match its config"
-            )));
-        }
-        let obs: Vec<f32> = st.episode_obs.iter().map(|b| f32::from_bits(*b)).collect();
-        if st.episode_active && obs.len() != td3.obs_dim {
-            return Err(corrupt(format!(
-                "episode observation of `{prefix}` has {} values, expected {}",
-                obs.len(),
-                td3.obs_dim
-            )));
-        }
+        td3.replay = matching_replay(ck, prefix, &td3.replay)?;
+        td3.episode = Episode::restore(&st.episode, td3.obs_dim, ck, prefix)?;
         td3.agent = agent;
-        td3.replay = replay;
         td3.counters = st.counters;
-        td3.episode = Episode {
-            active: st.episode_active,
-            obs,
-            ret: f64::from_bits(st.episode_ret),
-            length: st.episode_length,
-            success: st.episode_success,
-        };
         Ok(td3)
     }
 }
