@@ -39,6 +39,66 @@ pub struct FoMamlConfig {
     pub seed: u64,
 }
 
+/// The [`MetaLearner`] impl of the two MAMLs, which differ only in their name and `step`: a task
+/// batch per iteration, Adam on theta, and the same checkpoint record.
+macro_rules! gradient_learner {
+    ($ty:ty, $name:literal) => {
+        impl MetaLearner for $ty {
+            fn name(&self) -> &str {
+                $name
+            }
+
+            fn iterate(&mut self, exec: &dyn Executor) -> Result<MetaIterationStats> {
+                let (tasks, seeds) = batch(
+                    &self.tasks,
+                    self.config.task_batch,
+                    self.config.seed,
+                    self.iteration,
+                )?;
+                self.step(&tasks, &seeds, exec)
+            }
+
+            fn theta(&self) -> &MetaParams {
+                &self.theta
+            }
+
+            fn counts(&self) -> Counts {
+                self.counts
+            }
+
+            fn iteration(&self) -> u64 {
+                self.iteration
+            }
+
+            fn checkpoint(&self, ck: &mut Checkpoint, prefix: &str) -> Result<()> {
+                save_outer(
+                    ck,
+                    prefix,
+                    $name,
+                    &self.theta,
+                    Some(&self.adam),
+                    self.iteration,
+                    &self.counts,
+                )
+            }
+
+            fn restore(&mut self, ck: &Checkpoint, prefix: &str) -> Result<()> {
+                restore_outer(
+                    ck,
+                    prefix,
+                    OuterState {
+                        name: $name,
+                        theta: &mut self.theta,
+                        adam: Some(&mut self.adam),
+                        iteration: &mut self.iteration,
+                        counts: &mut self.counts,
+                    },
+                )
+            }
+        }
+    };
+}
+
 /// First-order MAML with a PPO inner loop.
 pub struct FoMaml {
     config: FoMamlConfig,
@@ -144,59 +204,7 @@ fn mean_f64<'a>(vs: impl Iterator<Item = &'a [f32]>, len: usize) -> Result<Vec<f
     Ok(acc.into_iter().map(|a| (a / n) as f32).collect())
 }
 
-impl MetaLearner for FoMaml {
-    fn name(&self) -> &str {
-        "maml-fo"
-    }
-
-    fn iterate(&mut self, exec: &dyn Executor) -> Result<MetaIterationStats> {
-        let (tasks, seeds) = batch(
-            &self.tasks,
-            self.config.task_batch,
-            self.config.seed,
-            self.iteration,
-        )?;
-        self.step(&tasks, &seeds, exec)
-    }
-
-    fn theta(&self) -> &MetaParams {
-        &self.theta
-    }
-
-    fn counts(&self) -> Counts {
-        self.counts
-    }
-
-    fn iteration(&self) -> u64 {
-        self.iteration
-    }
-
-    fn checkpoint(&self, ck: &mut Checkpoint, prefix: &str) -> Result<()> {
-        save_outer(
-            ck,
-            prefix,
-            "maml-fo",
-            &self.theta,
-            Some(&self.adam),
-            self.iteration,
-            &self.counts,
-        )
-    }
-
-    fn restore(&mut self, ck: &Checkpoint, prefix: &str) -> Result<()> {
-        restore_outer(
-            ck,
-            prefix,
-            OuterState {
-                name: "maml-fo",
-                theta: &mut self.theta,
-                adam: Some(&mut self.adam),
-                iteration: &mut self.iteration,
-                counts: &mut self.counts,
-            },
-        )
-    }
-}
+gradient_learner!(FoMaml, "maml-fo");
 
 /// Settings of [`Maml`].
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -306,56 +314,4 @@ impl Maml {
     }
 }
 
-impl MetaLearner for Maml {
-    fn name(&self) -> &str {
-        "maml"
-    }
-
-    fn iterate(&mut self, exec: &dyn Executor) -> Result<MetaIterationStats> {
-        let (tasks, seeds) = batch(
-            &self.tasks,
-            self.config.task_batch,
-            self.config.seed,
-            self.iteration,
-        )?;
-        self.step(&tasks, &seeds, exec)
-    }
-
-    fn theta(&self) -> &MetaParams {
-        &self.theta
-    }
-
-    fn counts(&self) -> Counts {
-        self.counts
-    }
-
-    fn iteration(&self) -> u64 {
-        self.iteration
-    }
-
-    fn checkpoint(&self, ck: &mut Checkpoint, prefix: &str) -> Result<()> {
-        save_outer(
-            ck,
-            prefix,
-            "maml",
-            &self.theta,
-            Some(&self.adam),
-            self.iteration,
-            &self.counts,
-        )
-    }
-
-    fn restore(&mut self, ck: &Checkpoint, prefix: &str) -> Result<()> {
-        restore_outer(
-            ck,
-            prefix,
-            OuterState {
-                name: "maml",
-                theta: &mut self.theta,
-                adam: Some(&mut self.adam),
-                iteration: &mut self.iteration,
-                counts: &mut self.counts,
-            },
-        )
-    }
-}
+gradient_learner!(Maml, "maml");
