@@ -43,6 +43,11 @@ pub struct MorphologyArgs {
     /// --checkpoint-every, --quiet and --format may be given with it).
     #[arg(long, value_name = "RUN_DIR")]
     resume: Option<PathBuf>,
+    /// Show where every (method, seed) cell of the study in this run folder stands (done,
+    /// running or not started; env steps, latest evaluation, wall time) and exit; safe while
+    /// the study runs. Only --format may be given with it.
+    #[arg(long, value_name = "RUN_DIR")]
+    status: Option<PathBuf>,
     /// Checkpoint every (method, seed) cell after every this many evaluations.
     #[arg(long, default_value_t = 1)]
     checkpoint_every: usize,
@@ -59,18 +64,27 @@ pub struct MorphologyArgs {
 
 /// Runs `metarl study morphology`.
 pub fn run(a: MorphologyArgs) -> Result<()> {
+    if let Some(dir) = &a.status {
+        if study_flags(&a) || a.resume.is_some() || a.threads.is_some() {
+            return Err(Error::Usage(
+                "--status only reads a study's run folder; only --format may be given with it"
+                    .into(),
+            ));
+        }
+        let cells = study_morphology::status(dir)?;
+        return match a.format {
+            Format::Json => print_json(&cells),
+            Format::Text => {
+                print_status(&cells);
+                Ok(())
+            }
+        };
+    }
     let threads = crate::study::threads(a.threads)?;
+    let new_study = study_flags(&a);
     let (config, out, resume) = match a.resume {
         Some(dir) => {
-            let conflicting = a.env.is_some()
-                || a.experiment.is_some()
-                || a.preset.is_some()
-                || a.seeds.is_some()
-                || a.methods.is_some()
-                || a.steps.is_some()
-                || a.task_id
-                || a.out.is_some();
-            if conflicting {
+            if new_study {
                 return Err(Error::Usage(
                     "--resume continues a study with its saved config.toml; only --threads, \
                      --checkpoint-every, --quiet and --format may be given with it"
@@ -116,6 +130,38 @@ pub fn run(a: MorphologyArgs) -> Result<()> {
             print_summary(&summary);
             Ok(())
         }
+    }
+}
+
+/// Whether any flag that defines a new study was given (refused with --resume and --status,
+/// which take the study from its run folder).
+fn study_flags(a: &MorphologyArgs) -> bool {
+    a.env.is_some()
+        || a.experiment.is_some()
+        || a.preset.is_some()
+        || a.seeds.is_some()
+        || a.methods.is_some()
+        || a.steps.is_some()
+        || a.task_id
+        || a.out.is_some()
+}
+
+fn print_status(cells: &[study_morphology::CellStatus]) {
+    let num = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{v:.1}"));
+    println!(
+        "{:<14} {:<12} {:>21} {:>12} {:>12} {:>10}",
+        "cell", "state", "env steps", "eval return", "adapted", "wall"
+    );
+    for c in cells {
+        println!(
+            "{:<14} {:<12} {:>21} {:>12} {:>12} {:>9.0}s",
+            c.cell,
+            c.state,
+            format!("{} / {}", c.env_steps, c.total_steps),
+            num(c.eval_return),
+            num(c.adapted_return),
+            c.wall_seconds
+        );
     }
 }
 

@@ -249,3 +249,67 @@ fn a_td3_run_rolls_out_like_its_evaluation() {
     assert_eq!(r["episode_return"], e["mean_return"], "{e}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn study_status_lists_every_cell() {
+    let dir = tmp("status");
+    let out = dir.join("study");
+    let o = metarl(
+        &[
+            "study",
+            "morphology",
+            "--env",
+            "half-cheetah",
+            "--experiment",
+            "zeroshot",
+            "--preset",
+            "tiny",
+            "--seeds",
+            "1",
+            "--quiet",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        &dir,
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = metarl(
+        &[
+            "study",
+            "morphology",
+            "--status",
+            out.to_str().unwrap(),
+            "--format",
+            "json",
+        ],
+        &dir,
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let cells: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let names: Vec<&str> = cells
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c["cell"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, ["mtppo-seed1", "mql-seed1"]);
+    for c in cells.as_array().unwrap() {
+        assert_eq!(c["state"], "done", "{c}");
+        assert!(c["eval_return"].is_f64(), "{c}");
+    }
+    // It only reads: run flags with it are refused.
+    let o = metarl(
+        &[
+            "study",
+            "morphology",
+            "--status",
+            out.to_str().unwrap(),
+            "--threads",
+            "2",
+        ],
+        &dir,
+    );
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("only --format"));
+    let _ = std::fs::remove_dir_all(&dir);
+}

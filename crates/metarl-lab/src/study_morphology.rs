@@ -552,16 +552,7 @@ pub fn run_with(
         config: crate::config::to_toml_string(config)?,
     };
     std::fs::create_dir_all(&cells.dir).map_err(|e| Error::io(&cells.dir, e))?;
-    // One job per seed and learner: MT-PPO, and MQL (whose one training run gives both the
-    // MQL and the TD3-context curves).
-    let mut families: Vec<&str> = Vec::new();
-    if config.methods.iter().any(|m| m == "mtppo") {
-        families.push("mtppo");
-    }
-    if config.runs_mql() {
-        families.push("mql");
-    }
-    let jobs: Vec<(String, u64)> = families
+    let jobs: Vec<(String, u64)> = families(config)
         .iter()
         .flat_map(|m| config.seeds.iter().map(move |&s| (m.to_string(), s)))
         .collect();
@@ -707,6 +698,113 @@ pub fn load_config(dir: &Path) -> Result<MorphologyConfig> {
     })?;
     config.validate()?;
     Ok(config)
+}
+
+/// The study's learners, one (family, seed) cell each: MT-PPO, and MQL (whose one training
+/// run gives both the MQL and the TD3-context curves).
+fn families(config: &MorphologyConfig) -> Vec<&'static str> {
+    let mut out = Vec::new();
+    if config.methods.iter().any(|m| m == "mtppo") {
+        out.push("mtppo");
+    }
+    if config.runs_mql() {
+        out.push("mql");
+    }
+    out
+}
+
+/// Where one (family, seed) cell of a study stands (`metarl study morphology --status`).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct CellStatus {
+    /// `mtppo-seed1`, `mql-seed2`, ...: the cell's file stem in `cells/`.
+    pub cell: String,
+    /// `done`, `running` (a checkpoint, the cell unfinished) or `not started`.
+    pub state: String,
+    /// Training env steps of the cell's latest evaluation.
+    pub env_steps: u64,
+    /// The cell's budget (the study's `total_steps`).
+    pub total_steps: u64,
+    /// Mean evaluation return at that point (MQL cells: TD3-context's, unadapted), if any.
+    pub eval_return: Option<f64>,
+    /// MQL cells: the adapted copy's return at that point.
+    pub adapted_return: Option<f64>,
+    /// Wall time spent on the cell so far, over all sittings.
+    pub wall_seconds: f64,
+}
+
+/// The state of every cell of the study in run folder `dir`, from the finished cells' curves
+/// and the checkpoints' headers (nothing is loaded into a learner, so this is quick even with
+/// replay buffers of hundreds of megabytes, and safe while the study runs).
+pub fn status(dir: &Path) -> Result<Vec<CellStatus>> {
+    let config = load_config(dir)?;
+    let cells = RunDir::open(dir)?.file(CELLS);
+    let last = |points: &[SavedPoint]| {
+        points
+            .last()
+            .map(|p| (p.env_steps, f64::from_bits(p.eval_return)))
+    };
+    let mut out = Vec::new();
+    for family in families(&config) {
+        for &seed in &config.seeds {
+            let stem = Cells::stem(family, seed);
+            let done = cells.join(format!("{stem}.json"));
+            let checkpoint = cells.join(format!("{stem}.safetensors"));
+            let mut st = CellStatus {
+                cell: stem.clone(),
+                state: "not started".into(),
+                env_steps: 0,
+                total_steps: config.total_steps,
+                eval_return: None,
+                adapted_return: None,
+                wall_seconds: 0.0,
+            };
+            if done.is_file() {
+                let text = std::fs::read_to_string(&done).map_err(|e| Error::io(&done, e))?;
+                let curves: Vec<SavedCurve> =
+                    serde_json::from_str(&text).map_err(|e| Error::Corrupt {
+                        path: done.clone(),
+                        what: format!("not a finished cell: {e}"),
+                    })?;
+                st.state = "done".into();
+                for c in &curves {
+                    let (steps, ret) = last(&c.points).unwrap_or((0, f64::NAN));
+                    st.env_steps = st.env_steps.max(steps);
+                    st.wall_seconds = f64::from_bits(c.wall_seconds);
+                    match c.method.as_str() {
+                        "mql" => st.adapted_return = Some(ret),
+                        _ => st.eval_return = Some(ret),
+                    }
+                }
+            } else if checkpoint.is_file() {
+                let meta = Checkpoint::read_metadata(&checkpoint)?;
+                let progress = meta.get("progress").ok_or_else(|| Error::Corrupt {
+                    path: checkpoint.clone(),
+                    what: "no `progress` metadata: not a study cell".into(),
+                })?;
+                let bad = |e: serde_json::Error| Error::Corrupt {
+                    path: checkpoint.clone(),
+                    what: format!("unreadable progress: {e}"),
+                };
+                st.state = "running".into();
+                let (steps, ret, adapted, wall) = if family == "mql" {
+                    let p: MqlProgress = serde_json::from_str(progress).map_err(bad)?;
+                    let (steps, ret) = last(&p.plain).unwrap_or((0, f64::NAN));
+                    let adapted = last(&p.adapted).map(|a| a.1);
+                    (steps, Some(ret), adapted, p.wall_seconds)
+                } else {
+                    let p: PpoProgress = serde_json::from_str(progress).map_err(bad)?;
+                    let (steps, ret) = last(&p.points).unwrap_or((0, f64::NAN));
+                    (steps, Some(ret), None, p.wall_seconds)
+                };
+                st.env_steps = steps;
+                st.eval_return = ret;
+                st.adapted_return = adapted;
+                st.wall_seconds = f64::from_bits(wall);
+            }
+            out.push(st);
+        }
+    }
+    Ok(out)
 }
 
 /// Runs one job without checkpoints: `mtppo`, or `mql` (the curves of whichever of MQL and

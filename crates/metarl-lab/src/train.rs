@@ -982,16 +982,6 @@ fn open_checkpoint(run_dir: &Path) -> Result<(TrainConfig, Checkpoint)> {
     Ok((config, Checkpoint::load(&path)?))
 }
 
-/// Loads the PPO learner of a run folder's checkpoint (for evaluation and inspection); runs
-/// of other learners are an error naming the learner.
-pub fn load_learner(run_dir: &Path) -> Result<(TrainConfig, Ppo)> {
-    let (config, ck) = open_checkpoint(run_dir)?;
-    config.ppo_config()?;
-    let env = config.make_env()?;
-    let ppo = Ppo::load(&ck, "ppo", env.observation_space(), env.action_space())?;
-    Ok((config, ppo))
-}
-
 /// The deterministic policy of a run folder's checkpoint, whichever learner trained it: PPO's
 /// mean action clipped into the box (or its most likely class), TD3's actor, DQN's greedy
 /// action. What `env ... rollout`, `env reach render` and Python's `load_run` play.

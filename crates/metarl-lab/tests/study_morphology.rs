@@ -153,6 +153,24 @@ fn a_study_killed_mid_cell_resumes_to_the_same_files() {
     assert!(e.to_string().contains("--resume"), "{e}");
     assert!(cut.join("cells/mql-seed1.safetensors").is_file());
     assert!(!cut.join("summary.json").exists());
+    // `--status` reads where the cells stand from their checkpoints' headers.
+    let st = study_morphology::status(&cut).unwrap();
+    let cells: Vec<&str> = st.iter().map(|c| c.cell.as_str()).collect();
+    assert_eq!(
+        cells,
+        ["mtppo-seed1", "mtppo-seed2", "mql-seed1", "mql-seed2"]
+    );
+    for c in &st {
+        assert_eq!(c.state, "running", "{c:?}");
+        assert!(c.env_steps > 0 && c.env_steps <= 500, "{c:?}");
+        assert_eq!(c.total_steps, 1152);
+        assert!(c.eval_return.is_some_and(f64::is_finite), "{c:?}");
+        assert_eq!(
+            c.adapted_return.is_some(),
+            c.cell.starts_with("mql"),
+            "{c:?}"
+        );
+    }
     // Starting it again instead of resuming is refused with the way out.
     let e = study_morphology::run_with(&c, &split, &nav, &opts(&cut, 1)).unwrap_err();
     assert!(e.to_string().contains("--resume"), "{e}");
@@ -167,8 +185,28 @@ fn a_study_killed_mid_cell_resumes_to_the_same_files() {
     // The rest on another thread count.
     o.stop_after = None;
     o.threads = 1;
-    study_morphology::run_with(&c, &split, &nav, &o).unwrap();
+    let summary = study_morphology::run_with(&c, &split, &nav, &o).unwrap();
     assert_same_study(&full, &cut);
+    // Finished, every cell reports its curves' last evaluation.
+    let st = study_morphology::status(&cut).unwrap();
+    for job in &summary.jobs {
+        let family = if job.method == "mtppo" {
+            "mtppo"
+        } else {
+            "mql"
+        };
+        let cell = format!("{family}-seed{}", job.seed);
+        let c = st.iter().find(|c| c.cell == cell).unwrap();
+        let last = job.points.last().unwrap();
+        assert_eq!(c.state, "done");
+        assert_eq!(c.env_steps, last.env_steps);
+        let shown = if job.method == "mql" {
+            c.adapted_return
+        } else {
+            c.eval_return
+        };
+        assert_eq!(shown, Some(last.eval_return), "{}", job.method);
+    }
     // Finished cells keep their curves and drop their checkpoints; resuming a finished study
     // only rewrites its files.
     assert!(cut.join("cells/mtppo-seed2.json").is_file());

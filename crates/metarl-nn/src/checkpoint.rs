@@ -342,6 +342,46 @@ impl Checkpoint {
         metarl_core::io::write_atomic(path, &self.to_bytes()?)
     }
 
+    /// The string metadata of a checkpoint file, from its header alone: the tensors are
+    /// neither read nor verified (for a quick look at a large file, such as a study's
+    /// progress; [`Checkpoint::load`] is what resumes from it).
+    pub fn read_metadata(path: &Path) -> Result<BTreeMap<String, String>> {
+        use std::io::Read;
+        let corrupt = |what: String| Error::Corrupt {
+            path: path.to_path_buf(),
+            what,
+        };
+        let mut f = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+        let mut len = [0u8; 8];
+        f.read_exact(&mut len)
+            .map_err(|e| corrupt(format!("no safetensors header: {e}")))?;
+        let len = u64::from_le_bytes(len);
+        let size = f.metadata().map_err(|e| Error::io(path, e))?.len();
+        if len > size.saturating_sub(8) {
+            return Err(corrupt(format!(
+                "header length {len} exceeds the file ({size} bytes)"
+            )));
+        }
+        let mut header = vec![0u8; len as usize];
+        f.read_exact(&mut header)
+            .map_err(|e| corrupt(format!("truncated safetensors header: {e}")))?;
+        #[derive(serde::Deserialize)]
+        struct Header {
+            #[serde(rename = "__metadata__", default)]
+            metadata: BTreeMap<String, String>,
+        }
+        let mut metadata = serde_json::from_slice::<Header>(&header)
+            .map_err(|e| corrupt(format!("unreadable safetensors header: {e}")))?
+            .metadata;
+        if metadata.remove(KEY_FORMAT).as_deref() != Some(FORMAT) {
+            return Err(corrupt(format!(
+                "no `{KEY_FORMAT}` = `{FORMAT}` metadata: not a metarl checkpoint"
+            )));
+        }
+        metadata.remove(KEY_CHECKSUM);
+        Ok(metadata)
+    }
+
     /// Reads and verifies a checkpoint file.
     pub fn load(path: &Path) -> Result<Self> {
         let bytes = metarl_core::io::read(path)?;
@@ -428,6 +468,33 @@ mod tests {
         let mut v = [0f32; 5];
         back.read_vector("value", &mut v).unwrap();
         assert_eq!(v, [0.25; 5]);
+    }
+
+    #[test]
+    fn metadata_reads_from_the_header_alone() {
+        let c = sample();
+        let p = tmp("meta.safetensors");
+        c.save(&p).unwrap();
+        assert_eq!(Checkpoint::read_metadata(&p).unwrap(), c.metadata);
+        // Damaged tensor bytes do not matter to it (load still refuses the file) ...
+        let mut bytes = std::fs::read(&p).unwrap();
+        let last = bytes.len() - 1;
+        bytes[last] ^= 0xff;
+        std::fs::write(&p, &bytes).unwrap();
+        assert_eq!(Checkpoint::read_metadata(&p).unwrap(), c.metadata);
+        assert!(Checkpoint::load(&p).is_err());
+        // ... but a truncated header or another file is an error naming the problem.
+        std::fs::write(&p, &bytes[..20]).unwrap();
+        let e = Checkpoint::read_metadata(&p).unwrap_err().to_string();
+        assert!(e.contains("header"), "{e}");
+        let plain = safetensors::serialize(
+            Vec::<(String, safetensors::tensor::TensorView<'_>)>::new(),
+            None,
+        )
+        .unwrap();
+        std::fs::write(&p, &plain).unwrap();
+        let e = Checkpoint::read_metadata(&p).unwrap_err().to_string();
+        assert!(e.contains("not a metarl checkpoint"), "{e}");
     }
 
     #[test]

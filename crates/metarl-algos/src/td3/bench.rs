@@ -116,22 +116,4 @@ mod tests {
         assert!(w.step() < first, "the critics fit the fixed batch");
         assert!(updates_per_second(0.0) > 0.0);
     }
-
-    /// `cargo test -p metarl-algos --lib td3::bench -- --ignored --nocapture`: the full update
-    /// next to the critic-only workload of `metarl_nn::bench`, interleaved, so that their
-    /// ratio can be read even on a loaded machine.
-    #[test]
-    #[ignore]
-    fn print_rates() {
-        use metarl_nn::bench::{Workload, run_workload};
-        for round in 0..3 {
-            let full = updates_per_second(2.0);
-            let critic = run_workload(Workload::Td3, 2.0);
-            eprintln!(
-                "round {round}: full TD3 update {full:.0}/s, critic-only update {critic:.0}/s, \
-                 ratio {:.2}",
-                critic / full
-            );
-        }
-    }
 }
