@@ -148,19 +148,27 @@ fn study_flags(a: &MorphologyArgs) -> bool {
 
 fn print_status(cells: &[study_morphology::CellStatus]) {
     let num = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{v:.1}"));
+    let time = |s: f64| {
+        if s < 3600.0 {
+            format!("{:.0} min", s / 60.0)
+        } else {
+            format!("{:.1} h", s / 3600.0)
+        }
+    };
     println!(
-        "{:<14} {:<12} {:>21} {:>12} {:>12} {:>10}",
-        "cell", "state", "env steps", "eval return", "adapted", "wall"
+        "{:<14} {:<12} {:>21} {:>12} {:>12} {:>9} {:>9}",
+        "cell", "state", "env steps", "eval return", "adapted", "wall", "left"
     );
     for c in cells {
         println!(
-            "{:<14} {:<12} {:>21} {:>12} {:>12} {:>9.0}s",
+            "{:<14} {:<12} {:>21} {:>12} {:>12} {:>9} {:>9}",
             c.cell,
             c.state,
             format!("{} / {}", c.env_steps, c.total_steps),
             num(c.eval_return),
             num(c.adapted_return),
-            c.wall_seconds
+            time(c.wall_seconds),
+            c.eta_seconds.map_or("-".to_string(), time)
         );
     }
 }

@@ -730,6 +730,9 @@ pub struct CellStatus {
     pub adapted_return: Option<f64>,
     /// Wall time spent on the cell so far, over all sittings.
     pub wall_seconds: f64,
+    /// A running cell's time to finish at the rate it has had so far (its sittings' wall time
+    /// per env step; the steps after its last checkpoint are redone after a kill).
+    pub eta_seconds: Option<f64>,
 }
 
 /// The state of every cell of the study in run folder `dir`, from the finished cells' curves
@@ -757,6 +760,7 @@ pub fn status(dir: &Path) -> Result<Vec<CellStatus>> {
                 eval_return: None,
                 adapted_return: None,
                 wall_seconds: 0.0,
+                eta_seconds: None,
             };
             if done.is_file() {
                 let text = std::fs::read_to_string(&done).map_err(|e| Error::io(&done, e))?;
@@ -800,6 +804,10 @@ pub fn status(dir: &Path) -> Result<Vec<CellStatus>> {
                 st.eval_return = ret;
                 st.adapted_return = adapted;
                 st.wall_seconds = f64::from_bits(wall);
+                if steps > 0 {
+                    let left = config.total_steps.saturating_sub(steps) as f64;
+                    st.eta_seconds = Some(st.wall_seconds / steps as f64 * left);
+                }
             }
             out.push(st);
         }

@@ -170,6 +170,12 @@ fn a_study_killed_mid_cell_resumes_to_the_same_files() {
             c.cell.starts_with("mql"),
             "{c:?}"
         );
+        let eta = c.eta_seconds.unwrap();
+        let per_step = c.wall_seconds / c.env_steps as f64;
+        assert!(
+            (eta - per_step * (1152 - c.env_steps) as f64).abs() < 1e-9,
+            "{c:?}"
+        );
     }
     // Starting it again instead of resuming is refused with the way out.
     let e = study_morphology::run_with(&c, &split, &nav, &opts(&cut, 1)).unwrap_err();
@@ -200,6 +206,7 @@ fn a_study_killed_mid_cell_resumes_to_the_same_files() {
         let last = job.points.last().unwrap();
         assert_eq!(c.state, "done");
         assert_eq!(c.env_steps, last.env_steps);
+        assert_eq!(c.eta_seconds, None);
         let shown = if job.method == "mql" {
             c.adapted_return
         } else {
