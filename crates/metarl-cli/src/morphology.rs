@@ -206,12 +206,14 @@ pub fn bench(env: &str, preset: &str, steps: u64, format: Format) -> Result<()> 
         Format::Json => print_json(&report),
         Format::Text => {
             println!(
-                "mql ({} preset, {}): {:.0} training steps/s ({:.0} TD3 updates/s) over {} steps",
+                "mql ({} preset, {}): {:.0} training steps/s ({:.0} TD3 updates/s) over {} steps; \
+                 parameters {}",
                 report.preset,
                 report.env,
                 report.steps_per_second,
                 report.updates_per_second,
-                report.steps
+                report.steps,
+                report.params_fingerprint
             );
             Ok(())
         }

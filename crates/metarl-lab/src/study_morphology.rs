@@ -1758,6 +1758,10 @@ pub struct MqlBench {
     pub steps_per_second: f64,
     /// TD3 updates per second.
     pub updates_per_second: f64,
+    /// Fingerprint of every network parameter after the timed steps (16 hex digits): equal
+    /// across builds that compute the same bits, so a faster kernel can be checked against
+    /// the one it replaces with the same command.
+    pub params_fingerprint: String,
 }
 
 /// Times `steps` MQL training steps (each an env step and a TD3 update with both context
@@ -1792,6 +1796,10 @@ pub fn bench_mql(
         steps: mql.counters().global_step - s0,
         steps_per_second: (mql.counters().global_step - s0) as f64 / dt,
         updates_per_second: (mql.counters().updates - u0) as f64 / dt,
+        params_fingerprint: format!(
+            "{:016x}",
+            metarl_algos::fingerprint(&[&mql.nets().flat_params()])
+        ),
     })
 }
 

@@ -301,3 +301,18 @@ fn tiny_zeroshot_on_the_cheetah_runs_on_the_seed_variants() {
     assert!(d.join("return_vs_steps.png").exists());
     std::fs::remove_dir_all(&d).unwrap();
 }
+
+#[test]
+fn the_mql_bench_counts_its_steps_and_fingerprints_the_result() {
+    let c = MorphologyConfig::preset("tiny", "half-cheetah", "multitask").unwrap();
+    let split = TaskSplit::multitask(vec![goal(0.4, 0.3), goal(-0.3, 0.4), goal(0.1, 0.5)]);
+    let a = study_morphology::bench_mql(&c, &split, &nav, 60).unwrap();
+    assert_eq!(a.steps, 60);
+    assert!(a.steps_per_second > 0.0 && a.updates_per_second > 0.0);
+    assert_eq!(a.params_fingerprint.len(), 16);
+    // Same settings, same bits: what a faster kernel is checked against.
+    let b = study_morphology::bench_mql(&c, &split, &nav, 60).unwrap();
+    assert_eq!(a.params_fingerprint, b.params_fingerprint);
+    let longer = study_morphology::bench_mql(&c, &split, &nav, 61).unwrap();
+    assert_ne!(a.params_fingerprint, longer.params_fingerprint);
+}
