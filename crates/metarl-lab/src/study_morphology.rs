@@ -489,21 +489,28 @@ pub fn split_for(config: &MorphologyConfig) -> Result<TaskSplit> {
     })
 }
 
-/// Runs the study on the MuJoCo body of `config` into a new run folder.
+/// The factory of `config`'s MuJoCo body: an environment running the given task, episodes at
+/// most `config.max_episode_steps` long.
 #[cfg(feature = "mujoco")]
-pub fn run(config: &MorphologyConfig, opts: &StudyOptions) -> Result<MorphologySummary> {
-    config.validate()?;
-    let split = split_for(config)?;
+fn body_env(config: &MorphologyConfig) -> impl Fn(&Task) -> Result<Box<dyn Env>> + Sync + '_ {
     let mut env_opts = toml::Table::new();
     env_opts.insert(
         "max_episode_steps".into(),
         toml::Value::Integer(config.max_episode_steps as i64),
     );
-    let make = |task: &Task| -> Result<Box<dyn Env>> {
+    move |task: &Task| {
         let mut e = metarl_envs::registry::make(&config.env, &env_opts)?;
         e.set_task(task)?;
         Ok(e)
-    };
+    }
+}
+
+/// Runs the study on the MuJoCo body of `config` into a new run folder.
+#[cfg(feature = "mujoco")]
+pub fn run(config: &MorphologyConfig, opts: &StudyOptions) -> Result<MorphologySummary> {
+    config.validate()?;
+    let split = split_for(config)?;
+    let make = body_env(config);
     run_with(config, &split, &make, opts)
 }
 
@@ -1807,16 +1814,7 @@ pub fn bench_mql(
 #[cfg(feature = "mujoco")]
 pub fn bench_mql_mujoco(config: &MorphologyConfig, steps: u64) -> Result<MqlBench> {
     let split = split_for(config)?;
-    let mut env_opts = toml::Table::new();
-    env_opts.insert(
-        "max_episode_steps".into(),
-        toml::Value::Integer(config.max_episode_steps as i64),
-    );
-    let make = |task: &Task| -> Result<Box<dyn Env>> {
-        let mut e = metarl_envs::registry::make(&config.env, &env_opts)?;
-        e.set_task(task)?;
-        Ok(e)
-    };
+    let make = body_env(config);
     bench_mql(config, &split, &make, steps)
 }
 
