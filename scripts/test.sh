@@ -14,6 +14,9 @@ features=(--features metarl-cli/mujoco,metarl-envs/mujoco)
 # A test run is not an edit loop: incremental caches would only cost time and disk (GBs).
 export CARGO_INCREMENTAL=0
 mkdir -p target
+echo "[test] rustdoc of the library crates (broken links and private links are errors)"
+RUSTDOCFLAGS="-D warnings" cargo doc --no-deps --quiet --features metarl-lab/mujoco,metarl-envs/mujoco \
+  -p metarl-core -p metarl-nn -p metarl-envs -p metarl-algos -p metarl-meta -p metarl-lab -p metarl-web
 echo "[test] Rust tests"
 cargo test --workspace --all-targets "${features[@]}" --no-fail-fast 2>&1 | tee target/cargo-test.log
 # Doc examples too (--all-targets skips them).

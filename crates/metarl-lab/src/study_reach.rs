@@ -2,7 +2,8 @@
 //! success rate vs PPO iteration over the seeds 12345, 320 and 420 (the Team Grasp report's
 //! "random init" curve of its Figure 2).
 //!
-//! Every (target, seed) pair is one [`Job`] with [`JobOutput::Curve`]: a fresh PPO learner
+//! Every (target, seed) pair is one [`Job`](metarl_meta::Job) with
+//! [`JobOutput::Curve`](metarl_meta::JobOutput::Curve): a fresh PPO learner
 //! starts from the seed's random initialisation (the same for all targets of that seed) and
 //! trains on the target alone; the deterministic policy is evaluated before training and after
 //! every iteration. The success rate plotted is that **deterministic evaluation**, not the

@@ -1,4 +1,4 @@
-//! Tabular reinforcement learning: exact dynamic programming ([`solve`]) and model-free
+//! Tabular reinforcement learning: exact dynamic programming ([`solve`](mod@solve)) and model-free
 //! learners ([`learn`]) on a [`TabularMdp`](metarl_core::tabular::TabularMdp).
 
 pub mod learn;

@@ -209,7 +209,7 @@ fn action_box(space: &Space) -> Result<(Vec<f32>, Vec<f32>)> {
     }
 }
 
-/// TD3's networks, targets, optimisers and update; see the [module docs](self).
+/// TD3's networks, targets, optimisers and update; see the [module docs](super).
 pub struct Td3Agent {
     config: Td3Config,
     feat_dim: usize,
