@@ -106,7 +106,7 @@ impl<'a, E> Lanes<'a, E> {
     }
 
     /// One [`Lane`] per copy of the range, in order.
-    fn into_lanes(self, d: usize) -> Vec<Lane<'a, E>> {
+    fn into_lanes(self, d: usize) -> impl Iterator<Item = Lane<'a, E>> {
         self.envs
             .iter_mut()
             .zip(self.obs.chunks_mut(d.max(1)))
@@ -118,27 +118,11 @@ impl<'a, E> Lanes<'a, E> {
                 final_obs,
                 slot,
             })
-            .collect()
     }
 
     /// Runs `f` on every copy of the range in order, storing each copy's error in its slot.
     fn run(self, start: usize, d: usize, f: &LaneFn<'_, E>) {
-        let rows = self.obs.chunks_mut(d.max(1));
-        let finals = self.final_obs.chunks_mut(d.max(1));
-        for (j, (((env, obs), final_obs), slot)) in self
-            .envs
-            .iter_mut()
-            .zip(rows)
-            .zip(finals)
-            .zip(self.slots.iter_mut())
-            .enumerate()
-        {
-            let mut lane = Lane {
-                env,
-                obs,
-                final_obs,
-                slot,
-            };
+        for (j, mut lane) in self.into_lanes(d).enumerate() {
             let r = f(start + j, &mut lane);
             lane.slot.error = r.err();
         }
@@ -608,11 +592,11 @@ struct Queue<'a, E> {
 }
 
 impl<'a, E> Queue<'a, E> {
-    fn new(start: usize, lanes: Vec<Lane<'a, E>>) -> Self {
+    fn new(start: usize, lanes: impl Iterator<Item = Lane<'a, E>>) -> Self {
         Queue {
             start,
             next: AtomicUsize::new(0),
-            lanes: lanes.into_iter().map(|l| Mutex::new(Some(l))).collect(),
+            lanes: lanes.map(|l| Mutex::new(Some(l))).collect(),
         }
     }
 

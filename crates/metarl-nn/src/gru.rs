@@ -297,10 +297,7 @@ impl Gru {
             steps * batch * i,
             "inputs must be steps x batch x input"
         );
-        self.reserve(ws, steps, batch);
-        ws.steps = steps;
-        ws.batch = batch;
-        ws.x[..inputs.len()].copy_from_slice(inputs);
+        self.stage_inputs(ws, steps, batch).copy_from_slice(inputs);
         ws.h[..batch * h].copy_from_slice(h0);
         self.run(params, ws)
     }
