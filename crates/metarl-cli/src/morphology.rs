@@ -2,7 +2,9 @@
 
 use crate::{Format, print_json};
 use clap::Args;
+use metarl_core::validate::Validate;
 use metarl_core::{Error, Result};
+use metarl_lab::config::Layer;
 use metarl_lab::study_morphology::{self, MorphologyConfig, MorphologySummary, StudyOptions};
 use std::path::PathBuf;
 
@@ -32,6 +34,17 @@ pub struct MorphologyArgs {
     /// MT-PPO observes a one-hot task id (multitask only).
     #[arg(long)]
     task_id: bool,
+    /// Study config (TOML) over the preset: any keys of a run folder's config.toml, e.g. a
+    /// whole saved config.toml to repeat a study. Its env, experiment and preset stand in for
+    /// the flags.
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// Override any config key, after --config (repeatable; see the run's config.toml). MQL
+    /// ablations are one flag each: --set mql.adapt.propensity=false, mql.adapt.proximal=false,
+    /// mql.adapt.fixed_lambda=0.5, mql.adapt.meta_updates=0, mql.adapt.reset_optimizer=false,
+    /// mql.context=false.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    set: Vec<String>,
     /// Run folder to create (default: runs/morphology/<stamp>).
     #[arg(long)]
     out: Option<PathBuf>,
@@ -93,28 +106,7 @@ pub fn run(a: MorphologyArgs) -> Result<()> {
             }
             (study_morphology::load_config(&dir)?, Some(dir), true)
         }
-        None => {
-            let (Some(env), Some(experiment)) = (a.env.as_deref(), a.experiment.as_deref()) else {
-                return Err(Error::Usage(
-                    "which body and experiment? e.g. `metarl study morphology --env half-cheetah \
-                     --experiment multitask` (or --resume RUN_DIR)"
-                        .into(),
-                ));
-            };
-            let preset = a.preset.as_deref().unwrap_or("quick");
-            let mut config = MorphologyConfig::preset(preset, env, experiment)?;
-            if let Some(s) = a.seeds {
-                config.seeds = s;
-            }
-            if let Some(m) = a.methods {
-                config.methods = m;
-            }
-            if let Some(s) = a.steps {
-                config.total_steps = s;
-            }
-            config.mtppo.task_id = a.task_id;
-            (config, a.out, false)
-        }
+        None => (new_config(&a)?, a.out.clone(), false),
     };
     let summary = study_morphology::run(
         &config,
@@ -133,6 +125,72 @@ pub fn run(a: MorphologyArgs) -> Result<()> {
     }
 }
 
+/// A new study's config: the preset picked by `--env`, `--experiment` and `--preset` (or by
+/// the same keys in `--config` / `--set`), then the `--config` file, the `--set` overrides and
+/// the named flags, validated before any work starts.
+fn new_config(a: &MorphologyArgs) -> Result<MorphologyConfig> {
+    let mut layers = Vec::new();
+    if let Some(path) = &a.config {
+        layers.push(Layer::from_file(path)?);
+    }
+    let mut sets = Layer::new("--set");
+    for s in &a.set {
+        sets.set_expr(s)?;
+    }
+    layers.push(sets);
+    // The preset's sizes depend on the body and experiment, so those keys are read before the
+    // layers are applied, and a flag that disagrees with a layer is refused, not overridden.
+    let pick = |key: &str, flag: Option<&str>| -> Result<Option<String>> {
+        let mut chosen: Option<(String, String)> = None;
+        for l in &layers {
+            match l.get(key) {
+                None => {}
+                Some(toml::Value::String(v)) => chosen = Some((v.clone(), l.source.clone())),
+                Some(other) => {
+                    return Err(Error::invalid(
+                        format!("{key} (in {})", l.source),
+                        other,
+                        "a string",
+                    ));
+                }
+            }
+        }
+        match (flag, chosen) {
+            (Some(f), Some((v, source))) if f != v => Err(Error::Usage(format!(
+                "--{key} {f} disagrees with {key} = \"{v}\" in {source}; give one of them"
+            ))),
+            (Some(f), _) => Ok(Some(f.to_string())),
+            (None, c) => Ok(c.map(|(v, _)| v)),
+        }
+    };
+    let env = pick("env", a.env.as_deref())?;
+    let experiment = pick("experiment", a.experiment.as_deref())?;
+    let preset = pick("preset", a.preset.as_deref())?.unwrap_or_else(|| "quick".into());
+    let (Some(env), Some(experiment)) = (env, experiment) else {
+        return Err(Error::Usage(
+            "which body and experiment? e.g. `metarl study morphology --env half-cheetah \
+             --experiment multitask` (or --resume RUN_DIR)"
+                .into(),
+        ));
+    };
+    let base = MorphologyConfig::preset(&preset, &env, &experiment)?;
+    let mut config = metarl_lab::config::resolve(&base, &layers)?;
+    if let Some(s) = &a.seeds {
+        config.seeds = s.clone();
+    }
+    if let Some(m) = &a.methods {
+        config.methods = m.clone();
+    }
+    if let Some(s) = a.steps {
+        config.total_steps = s;
+    }
+    if a.task_id {
+        config.mtppo.task_id = true;
+    }
+    config.validate()?;
+    Ok(config)
+}
+
 /// Whether any flag that defines a new study was given (refused with --resume and --status,
 /// which take the study from its run folder).
 fn study_flags(a: &MorphologyArgs) -> bool {
@@ -143,6 +201,8 @@ fn study_flags(a: &MorphologyArgs) -> bool {
         || a.methods.is_some()
         || a.steps.is_some()
         || a.task_id
+        || a.config.is_some()
+        || !a.set.is_empty()
         || a.out.is_some()
 }
 

@@ -313,3 +313,69 @@ fn study_status_lists_every_cell() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("only --format"));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn an_mql_ablation_is_one_set_flag_and_a_saved_config_repeats_the_study() {
+    let dir = tmp("ablation");
+    let a = dir.join("a");
+    let b = dir.join("b");
+    let study = |extra: &[&str], out: &Path| {
+        let mut args = vec![
+            "study",
+            "morphology",
+            "--quiet",
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        args.extend_from_slice(extra);
+        let o = metarl(&args, &dir);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let s: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
+        s
+    };
+    let sa = study(
+        &[
+            "--env",
+            "half-cheetah",
+            "--experiment",
+            "zeroshot",
+            "--preset",
+            "tiny",
+            "--seeds",
+            "1",
+            "--methods",
+            "mql",
+            "--set",
+            "mql.adapt.propensity=false",
+            "--set",
+            "mql.adapt.fixed_lambda=0.25",
+        ],
+        &a,
+    );
+    let job = &sa["jobs"][0];
+    let adaptations = job["adaptation"].as_array().unwrap();
+    assert!(adaptations.len() >= 2, "{job}");
+    let mut with_meta_steps = 0;
+    for ad in adaptations {
+        // No propensity model: no ESS and no accuracy even where the meta buffers were
+        // stepped on (with it, those adaptations report both), and the fixed lambda.
+        assert!(
+            ad["ess"].is_null() && ad["propensity_accuracy"].is_null(),
+            "{ad}"
+        );
+        assert_eq!(ad["lambda"], 0.25, "{ad}");
+        if ad["updates"][1].as_u64().unwrap() > 0 {
+            with_meta_steps += 1;
+        }
+    }
+    assert!(with_meta_steps >= 1, "{job}");
+    // The run folder's config.toml, given back with --config, is the same study, bit for bit.
+    let cfg = a.join("config.toml");
+    let text = std::fs::read_to_string(&cfg).unwrap();
+    assert!(text.contains("propensity = false") && text.contains("fixed_lambda = 0.25"));
+    let sb = study(&["--config", cfg.to_str().unwrap()], &b);
+    assert_eq!(sb["jobs"][0]["points"], job["points"]);
+    assert_eq!(sb["jobs"][0]["adaptation"], job["adaptation"]);
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -564,3 +564,67 @@ fn render_draws_one_frame_per_step_of_the_evaluated_episode() {
     assert!(!e.status.success());
     std::fs::remove_dir_all(&run).unwrap();
 }
+
+#[test]
+fn morphology_config_layers_are_checked_before_work_starts() {
+    let dir = tmp("morph-config");
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("study.toml");
+    std::fs::write(&file, "preset = \"paper\"\n[mql.adapt]\nmeta_updates = 0\n").unwrap();
+    let f = file.to_str().unwrap();
+    let out = dir.join("never");
+    let o = out.to_str().unwrap();
+    let base = [
+        "study",
+        "morphology",
+        "--env",
+        "ant",
+        "--experiment",
+        "zeroshot",
+        "--out",
+        o,
+    ];
+    for (extra, needles) in [
+        (
+            &["--set", "mql.adapt.propensty=false"][..],
+            &["mql.adapt.propensty (in --set)", "propensity"][..],
+        ),
+        (
+            &["--set", "mql.adapt.fixed_lambda=-1"][..],
+            &["mql.adapt.fixed_lambda", "-1"][..],
+        ),
+        (
+            &["--set", "mql.adapt.fixed_lambda=some"][..],
+            &["mql.adapt.fixed_lambda", "some"][..],
+        ),
+        (
+            &["--preset", "quick", "--config", f][..],
+            &[
+                "--preset quick disagrees with preset = \"paper\"",
+                "study.toml",
+            ][..],
+        ),
+        (
+            &["--config", f, "--set", "mql.adapt.meta_updates=-3"][..],
+            &["`mql.adapt.meta_updates`", "-3"][..],
+        ),
+    ] {
+        let mut args = base.to_vec();
+        args.extend_from_slice(extra);
+        let r = metarl().args(&args).output().unwrap();
+        let err = String::from_utf8_lossy(&r.stderr);
+        assert_eq!(r.status.code(), Some(2), "{extra:?}: {err}");
+        for n in needles {
+            assert!(err.contains(n), "{extra:?}: `{n}` not in {err}");
+        }
+        assert!(!out.exists(), "{extra:?} created the run folder");
+    }
+    // A resumed study keeps its saved config: layers are refused with --resume.
+    let r = metarl()
+        .args(["study", "morphology", "--resume", o, "--set", "seeds=[4]"])
+        .output()
+        .unwrap();
+    assert_eq!(r.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&r.stderr).contains("only --threads"));
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -119,7 +119,17 @@ fn show(v: &Value) -> String {
     }
 }
 
-fn merge(base: &mut Table, over: &Table, prefix: &str, source: &str) -> Result<()> {
+/// Whether a key the defaults do not show is an optional field the config type takes (`Ok(true)`),
+/// an unknown key (`Ok(false)`), or a known one whose value does not fit (`Err`).
+type TakesKey<'a> = dyn Fn(&str, &Value) -> Result<bool> + 'a;
+
+fn merge(
+    base: &mut Table,
+    over: &Table,
+    prefix: &str,
+    source: &str,
+    takes: &TakesKey,
+) -> Result<()> {
     for (k, v) in over {
         let key = if prefix.is_empty() {
             k.clone()
@@ -127,6 +137,13 @@ fn merge(base: &mut Table, over: &Table, prefix: &str, source: &str) -> Result<(
             format!("{prefix}.{k}")
         };
         let Some(slot) = base.get_mut(k) else {
+            // An `Option` value that is `None` in the defaults serialises to nothing, so it is
+            // missing here without being unknown: ask the type. Missing tables stay unknown:
+            // an absent section (another algorithm's, say) is not filled in by a stray key.
+            if !v.is_table() && takes(&key, v)? {
+                base.insert(k.clone(), v.clone());
+                continue;
+            }
             let mut known: Vec<&str> = base.keys().map(|s| s.as_str()).collect();
             known.sort_unstable();
             return Err(Error::UnknownKey {
@@ -135,7 +152,7 @@ fn merge(base: &mut Table, over: &Table, prefix: &str, source: &str) -> Result<(
             });
         };
         match (&mut *slot, v) {
-            (Value::Table(b), Value::Table(o)) => merge(b, o, &key, source)?,
+            (Value::Table(b), Value::Table(o)) => merge(b, o, &key, source, takes)?,
             (Value::Float(_), Value::Integer(i)) => *slot = Value::Float(*i as f64),
             (Value::Integer(_), Value::Integer(_))
             | (Value::Float(_), Value::Float(_))
@@ -188,9 +205,29 @@ where
     T: Serialize + DeserializeOwned + Validate,
 {
     let base = to_table(defaults)?;
+    // Probes a key absent from the defaults on its own: the type takes it if it deserialises
+    // and serialises back (a field that ignored it would drop it).
+    let takes = |key: &str, v: &Value| -> Result<bool> {
+        let mut probe = Layer {
+            source: "probe".into(),
+            table: base.clone(),
+        };
+        probe.set(key, v.clone())?;
+        match Value::Table(probe.table).try_into::<T>() {
+            Ok(t) => {
+                let back = Layer {
+                    source: "probe".into(),
+                    table: to_table(&t)?,
+                };
+                Ok(back.get(key).is_some())
+            }
+            Err(e) if e.to_string().contains("unknown field") => Ok(false),
+            Err(e) => Err(Error::invalid(key, show(v), clean(&e.to_string()))),
+        }
+    };
     let mut merged = base.clone();
     for layer in layers {
-        merge(&mut merged, &layer.table, "", &layer.source)?;
+        merge(&mut merged, &layer.table, "", &layer.source, &takes)?;
     }
     let value: T = match Value::Table(merged.clone()).try_into() {
         Ok(v) => v,
@@ -205,7 +242,7 @@ where
                 let mut probe = base.clone();
                 let mut single = Layer::new("probe");
                 single.set(key, v.clone())?;
-                merge(&mut probe, &single.table, "", "probe")?;
+                merge(&mut probe, &single.table, "", "probe", &takes)?;
                 if let Err(e1) = Value::Table(probe).try_into::<T>() {
                     return Err(Error::invalid(key.clone(), show(v), clean(&e1.to_string())));
                 }
@@ -241,6 +278,8 @@ mod tests {
     struct Inner {
         gamma: f64,
         mode: Mode,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        clip: Option<f64>,
     }
     #[derive(Serialize, Deserialize, Debug, PartialEq)]
     #[serde(rename_all = "kebab-case")]
@@ -268,6 +307,7 @@ mod tests {
             env: Inner {
                 gamma: 0.9,
                 mode: Mode::Fast,
+                clip: None,
             },
         }
     }
@@ -289,10 +329,23 @@ mod tests {
                 name: "hello".into(),
                 env: Inner {
                     gamma: 1.0,
-                    mode: Mode::Slow
+                    mode: Mode::Slow,
+                    clip: None,
                 }
             }
         );
+    }
+
+    #[test]
+    fn an_optional_key_unset_in_the_defaults_can_be_set() {
+        // `clip` is `None` in the defaults, so their table has no `env.clip` key.
+        assert!(to_table(&defaults()).unwrap()["env"].get("clip").is_none());
+        assert_eq!(with(&["env.clip=0.25"]).unwrap().env.clip, Some(0.25));
+        assert_eq!(with(&["env.clip=2"]).unwrap().env.clip, Some(2.0));
+        let e = with(&["env.clip=wide"]).unwrap_err().to_string();
+        assert!(e.contains("`env.clip`") && e.contains("wide"), "{e}");
+        let e = with(&["env.clap=1"]).unwrap_err().to_string();
+        assert!(e.contains("unknown key `env.clap (in --set)`"), "{e}");
     }
 
     #[test]

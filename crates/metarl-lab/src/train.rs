@@ -322,6 +322,14 @@ pub fn resolve_config(layers: &[Layer]) -> Result<TrainConfig> {
     let mut base = defaults;
     base.env = toml::Table::new();
     let mut cfg: TrainConfig = resolve_no_validate(&base, &rest)?;
+    if let (Some(n), "ppo") = (cfg.steps_per_iteration, cfg.algo.as_str()) {
+        return Err(Error::invalid(
+            "steps_per_iteration",
+            n,
+            "no value for PPO (an iteration is one rollout of num_steps x num_envs); \
+             DQN and TD3 only",
+        ));
+    }
     cfg.retain_algo();
     if let Some(d) = &mut cfg.dqn {
         // The exploration schedule spans the run; a different explicit value is a conflict,
