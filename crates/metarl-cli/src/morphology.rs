@@ -61,6 +61,15 @@ pub struct MorphologyArgs {
     /// the study runs. Only --format may be given with it.
     #[arg(long, value_name = "RUN_DIR")]
     status: Option<PathBuf>,
+    /// Draw the seed's Figure 2 or 3 into this PNG from finished studies of one experiment
+    /// (--studies), one panel per study, and exit. Only --studies and --format may be given
+    /// with it.
+    #[arg(long, value_name = "PNG", requires = "studies")]
+    figure: Option<PathBuf>,
+    /// Comma-separated run folders of finished studies for --figure, e.g. the HalfCheetah and
+    /// the Ant study of one experiment.
+    #[arg(long, value_delimiter = ',', value_name = "DIR", requires = "figure")]
+    studies: Option<Vec<PathBuf>>,
     /// Checkpoint every (method, seed) cell after every this many evaluations.
     #[arg(long, default_value_t = 1)]
     checkpoint_every: usize,
@@ -77,6 +86,36 @@ pub struct MorphologyArgs {
 
 /// Runs `metarl study morphology`.
 pub fn run(a: MorphologyArgs) -> Result<()> {
+    if let (Some(png), Some(dirs)) = (&a.figure, &a.studies) {
+        if study_flags(&a) || a.resume.is_some() || a.status.is_some() || a.threads.is_some() {
+            return Err(Error::Usage(
+                "--figure only draws finished studies; only --studies and --format may be \
+                 given with it"
+                    .into(),
+            ));
+        }
+        let canvas = study_morphology::figure(dirs)?;
+        canvas.save_png(png)?;
+        let out = serde_json::json!({
+            "figure": png,
+            "panels": dirs.len(),
+            "width": canvas.width,
+            "height": canvas.height,
+        });
+        return match a.format {
+            Format::Json => print_json(&out),
+            Format::Text => {
+                println!(
+                    "{}: {} panels, {}x{} px",
+                    png.display(),
+                    dirs.len(),
+                    canvas.width,
+                    canvas.height
+                );
+                Ok(())
+            }
+        };
+    }
     if let Some(dir) = &a.status {
         if study_flags(&a) || a.resume.is_some() || a.threads.is_some() {
             return Err(Error::Usage(

@@ -15,7 +15,7 @@ pub enum StudyCmd {
     /// PPO from random init on each reach test target: success rate vs PPO iteration.
     ReachPpo(ReachPpoArgs),
     /// MQL vs MT-PPO on leg-scaled HalfCheetah / Ant: multitask and zeroshot (seed 003).
-    Morphology(crate::morphology::MorphologyArgs),
+    Morphology(Box<crate::morphology::MorphologyArgs>),
     /// The Team Grasp study: MAML, Reptile and MH-Reptile vs random init on reach.
     ///
     /// MAML, Reptile and multi-headed Reptile meta-trained on the reach train targets, each and
@@ -110,7 +110,7 @@ pub struct ReachPpoArgs {
 pub fn run(cmd: StudyCmd) -> Result<()> {
     match cmd {
         StudyCmd::ReachPpo(a) => reach_ppo(a),
-        StudyCmd::Morphology(a) => crate::morphology::run(a),
+        StudyCmd::Morphology(a) => crate::morphology::run(*a),
         StudyCmd::GraspReach(a) => grasp_reach(a),
     }
 }

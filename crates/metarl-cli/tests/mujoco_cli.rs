@@ -379,3 +379,111 @@ fn an_mql_ablation_is_one_set_flag_and_a_saved_config_repeats_the_study() {
     assert_eq!(sb["jobs"][0]["adaptation"], job["adaptation"]);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Width and height from a PNG's IHDR chunk.
+fn png_size(path: &Path) -> (u32, u32) {
+    let b = std::fs::read(path).unwrap();
+    assert_eq!(
+        &b[..8],
+        b"\x89PNG\r\n\x1a\n",
+        "PNG signature of {}",
+        path.display()
+    );
+    let be = |i: usize| u32::from_be_bytes([b[i], b[i + 1], b[i + 2], b[i + 3]]);
+    (be(16), be(20))
+}
+
+#[test]
+fn a_figure_puts_finished_studies_of_one_experiment_side_by_side() {
+    let dir = tmp("figure");
+    let s = |p: &Path| p.to_str().unwrap().to_string();
+    for (env, out) in [("half-cheetah", "hc"), ("ant", "ant")] {
+        let o = metarl(
+            &[
+                "study",
+                "morphology",
+                "--env",
+                env,
+                "--experiment",
+                "zeroshot",
+                "--preset",
+                "tiny",
+                "--seeds",
+                "1",
+                "--quiet",
+                "--out",
+                &s(&dir.join(out)),
+            ],
+            &dir,
+        );
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    }
+    let fig = dir.join("fig3.png");
+    let studies = format!("{},{}", s(&dir.join("hc")), s(&dir.join("ant")));
+    let o = metarl(
+        &[
+            "study",
+            "morphology",
+            "--figure",
+            &s(&fig),
+            "--studies",
+            &studies,
+            "--format",
+            "json",
+        ],
+        &dir,
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(r["panels"], 2);
+    // Two panels of the studies' own figure size, side by side.
+    let (w, h) = png_size(&dir.join("hc/return_vs_steps.png"));
+    assert_eq!(png_size(&dir.join("ant/return_vs_steps.png")), (w, h));
+    assert_eq!(png_size(&fig), (2 * w, h));
+    assert_eq!(
+        (r["width"].as_u64(), r["height"].as_u64()),
+        (Some(2 * w as u64), Some(h as u64))
+    );
+
+    // Refused: a study of the other experiment, and an unfinished one.
+    let other = dir.join("other");
+    std::fs::create_dir_all(&other).unwrap();
+    let cfg = std::fs::read_to_string(dir.join("hc/config.toml")).unwrap();
+    std::fs::write(
+        other.join("config.toml"),
+        cfg.replace("experiment = \"zeroshot\"", "experiment = \"multitask\""),
+    )
+    .unwrap();
+    let o = metarl(
+        &[
+            "study",
+            "morphology",
+            "--figure",
+            &s(&fig),
+            "--studies",
+            &format!("{studies},{}", s(&other)),
+        ],
+        &dir,
+    );
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("has not finished"));
+    std::fs::copy(dir.join("hc/summary.json"), other.join("summary.json")).unwrap();
+    let o = metarl(
+        &[
+            "study",
+            "morphology",
+            "--figure",
+            &s(&fig),
+            "--studies",
+            &format!("{studies},{}", s(&other)),
+        ],
+        &dir,
+    );
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("multitask") && err.contains("studies of one experiment"),
+        "{err}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -123,6 +123,23 @@ impl Canvas {
         }
     }
 
+    /// The canvases side by side, left to right, top-aligned; `color` fills below the shorter
+    /// ones.
+    pub fn hstack(panels: &[Canvas], color: u8) -> Canvas {
+        let width = panels.iter().map(|p| p.width).sum();
+        let height = panels.iter().map(|p| p.height).max().unwrap_or(0);
+        let mut out = Canvas::new(width, height, color);
+        let mut x0 = 0;
+        for p in panels {
+            for y in 0..p.height {
+                let row = &p.pixels[y * p.width..(y + 1) * p.width];
+                out.pixels[y * width + x0..y * width + x0 + p.width].copy_from_slice(row);
+            }
+            x0 += p.width;
+        }
+        out
+    }
+
     /// Sets one pixel (ignored outside the canvas).
     #[inline]
     pub fn put(&mut self, x: i64, y: i64, color: u8) {

@@ -31,6 +31,7 @@
 //! The core ([`run_with`]) takes any environment factory and task lists, so it is tested on a
 //! fast environment; [`run`] binds it to the MuJoCo bodies (feature `mujoco`).
 
+use crate::draw::Canvas;
 use crate::plot::{LineChart, Series};
 use crate::run::RunDir;
 use metarl_algos::mtppo::{MtPpo, MtPpoConfig};
@@ -1557,6 +1558,88 @@ pub fn plot(config: &MorphologyConfig, agg: &[MethodCurve]) -> LineChart {
             .collect(),
         x_range: Some((0.0, config.total_steps as f64)),
         ..LineChart::default()
+    }
+}
+
+/// The seed's Figure 2 (multitask) or 3 (zeroshot) from finished studies of one experiment,
+/// e.g. HalfCheetah's and Ant's: one panel per study, left to right in the order given, each
+/// the study's own `return_vs_steps.png` redrawn from its `summary.json`.
+pub fn figure(dirs: &[PathBuf]) -> Result<Canvas> {
+    if dirs.is_empty() {
+        return Err(Error::Usage(
+            "a figure needs the run folders of finished studies: --studies DIR,DIR".into(),
+        ));
+    }
+    let mut first: Option<(String, &Path)> = None;
+    let mut panels = Vec::with_capacity(dirs.len());
+    for dir in dirs {
+        let config = load_config(dir)?;
+        let path = dir.join("summary.json");
+        if !path.exists() {
+            return Err(Error::Usage(format!(
+                "{}: the study has not finished (no summary.json); see `metarl study morphology \
+                 --status {}`",
+                dir.display(),
+                dir.display()
+            )));
+        }
+        let saved: SummaryCurves = serde_json::from_str(&metarl_core::io::read_to_string(&path)?)
+            .map_err(|e| Error::Parse {
+            path: path.clone(),
+            what: format!("not a morphology study summary: {e}"),
+        })?;
+        match &first {
+            None => first = Some((config.experiment.clone(), dir)),
+            Some((experiment, d)) if *experiment != config.experiment => {
+                return Err(Error::invalid(
+                    format!("--studies {}", dir.display()),
+                    &config.experiment,
+                    format!(
+                        "studies of one experiment (figure of {experiment}, from {})",
+                        d.display()
+                    ),
+                ));
+            }
+            Some(_) => {}
+        }
+        let curves: Vec<MethodCurve> = saved
+            .curves
+            .into_iter()
+            .map(SummaryCurve::restore)
+            .collect();
+        panels.push(plot(&config, &curves).render()?);
+    }
+    Ok(Canvas::hstack(&panels, crate::draw::BG))
+}
+
+/// The aggregated curves of a `summary.json`, read back. JSON has no NaN (`serde_json` writes
+/// it as `null`), so values are read as optional and `null` becomes NaN again.
+#[derive(Deserialize)]
+struct SummaryCurves {
+    curves: Vec<SummaryCurve>,
+}
+
+#[derive(Deserialize)]
+struct SummaryCurve {
+    method: String,
+    env_steps: Vec<u64>,
+    mean: Vec<Option<f64>>,
+    min: Vec<Option<f64>>,
+    max: Vec<Option<f64>>,
+    std: Vec<Option<f64>>,
+}
+
+impl SummaryCurve {
+    fn restore(self) -> MethodCurve {
+        let nan = |v: Vec<Option<f64>>| v.into_iter().map(|x| x.unwrap_or(f64::NAN)).collect();
+        MethodCurve {
+            method: self.method,
+            env_steps: self.env_steps,
+            mean: nan(self.mean),
+            min: nan(self.min),
+            max: nan(self.max),
+            std: nan(self.std),
+        }
     }
 }
 

@@ -299,6 +299,16 @@ fn tiny_zeroshot_on_the_cheetah_runs_on_the_seed_variants() {
         assert!(j.points.iter().all(|p| p.eval_return.is_finite()));
     }
     assert!(d.join("return_vs_steps.png").exists());
+    // The combined figure redraws each study's panel from its summary.json: the same pixels as
+    // the study's own figure, once per study, side by side.
+    let panel = study_morphology::plot(&c, &s.curves).render().unwrap();
+    let fig = study_morphology::figure(&[d.clone(), d.clone()]).unwrap();
+    assert_eq!((fig.width, fig.height), (2 * panel.width, panel.height));
+    for y in 0..panel.height {
+        let row = &panel.pixels[y * panel.width..(y + 1) * panel.width];
+        let at = |x0: usize| &fig.pixels[y * fig.width + x0..y * fig.width + x0 + panel.width];
+        assert!(at(0) == row && at(panel.width) == row, "row {y}");
+    }
     std::fs::remove_dir_all(&d).unwrap();
 }
 
