@@ -231,11 +231,28 @@ mod mujoco_cmd {
             out: PathBuf,
         },
         /// Plays one episode of a run's deterministic policy (`metarl train ppo|td3 --env
-        /// half-cheetah|ant ...`) and writes it as an animated GIF of stick drawings.
+        /// half-cheetah|ant ...`), or of a finished cell of a morphology study (--study,
+        /// --cell) on its leg-scaled body, and writes it as an animated GIF of stick drawings.
         Rollout {
             /// Run folder with a checkpoint.
-            #[arg(long, value_name = "RUN_DIR")]
-            run: PathBuf,
+            #[arg(long, value_name = "RUN_DIR", required_unless_present = "study")]
+            run: Option<PathBuf>,
+            /// Run folder of a `metarl study morphology` study (with --cell) instead of --run.
+            #[arg(
+                long,
+                value_name = "STUDY_DIR",
+                conflicts_with = "run",
+                requires = "cell"
+            )]
+            study: Option<PathBuf>,
+            /// The study's finished cell to play, as `--status` lists them: mtppo-seed1,
+            /// mql-seed2 (MQL's meta-trained policy, i.e. TD3-context), ...
+            #[arg(long, requires = "study")]
+            cell: Option<String>,
+            /// Which of the study's evaluation tasks to play on (zero-shot: 0, the held-out
+            /// body; multitask: 0, 1 or 2).
+            #[arg(long, default_value_t = 0, requires = "study")]
+            task: usize,
             /// Episode index: reset with derive_seed(seed, [episode]), as `metarl eval` does.
             #[arg(long, default_value_t = 0)]
             episode: u64,
@@ -262,13 +279,27 @@ mod mujoco_cmd {
             LocoCmd::Render { scale, steps, out } => render(name, scale, steps, out),
             LocoCmd::Rollout {
                 run,
+                study,
+                cell,
+                task,
                 episode,
                 seed,
                 max_steps,
                 every,
                 out,
                 format,
-            } => rollout(name, &run, episode, seed, max_steps, every, &out, format),
+            } => {
+                let source = match (run, study, cell) {
+                    (Some(run), None, None) => Source::Run(run),
+                    (None, Some(study), Some(cell)) => Source::Cell { study, cell, task },
+                    _ => {
+                        return Err(Error::Usage(
+                            "give --run RUN_DIR, or --study STUDY_DIR with --cell CELL".into(),
+                        ));
+                    }
+                };
+                rollout(name, &source, episode, seed, max_steps, every, &out, format)
+            }
         }
     }
 
@@ -313,10 +344,120 @@ mod mujoco_cmd {
         distance: f64,
     }
 
+    /// What `rollout` plays.
+    enum Source {
+        /// A `metarl train` run folder.
+        Run(PathBuf),
+        /// A finished cell of a morphology study, on one of its evaluation tasks.
+        Cell {
+            study: PathBuf,
+            cell: String,
+            task: usize,
+        },
+    }
+
+    /// The policy being played: a run's (memoryless) or a study cell's (MQL keeps the
+    /// episode's history).
+    enum Player {
+        Run(metarl_lab::train::RunPolicy),
+        Cell(metarl_lab::study_morphology::CellPolicy),
+    }
+
+    impl Player {
+        fn act(&mut self, obs: &[f32], what: &str) -> Result<Vec<f32>> {
+            match self {
+                Player::Run(p) => match p.act(obs)? {
+                    ActionBatch::Continuous(a) => Ok(a),
+                    ActionBatch::Discrete(_) => {
+                        Err(Error::Other(format!("{what} takes continuous actions")))
+                    }
+                },
+                Player::Cell(p) => p.act(obs),
+            }
+        }
+
+        fn record(&mut self, action: &[f32], reward: f64, obs: &[f32]) {
+            if let Player::Cell(p) = self {
+                p.record(action, reward, obs);
+            }
+        }
+    }
+
+    /// The policy, the body it plays on (built as its training built it) and a title.
+    fn open(name: &str, source: &Source) -> Result<(Player, Locomotion, String)> {
+        match source {
+            Source::Run(run) => {
+                let (config, policy) = metarl_lab::train::load_policy(run)?;
+                let trained = config.env_name()?.to_string();
+                let kind = Kind::from_name(&trained).map_err(|_| {
+                    Error::Usage(format!(
+                        "{}: `env {name} rollout` plays runs of a MuJoCo body; this run trained \
+                         `{trained}`",
+                        run.display()
+                    ))
+                })?;
+                check_body(name, &trained, run)?;
+                // The registry validates the run's options and sets its task; the concrete env
+                // is rebuilt from the same options because drawing needs the body's geometry.
+                let boxed = config.make_env()?;
+                let loco: LocomotionConfig = toml::Value::Table(config.env_options())
+                    .try_into()
+                    .map_err(|e: toml::de::Error| Error::Usage(format!("[env] options: {e}")))?;
+                let mut env = Locomotion::new(kind, loco)?;
+                env.set_task(&boxed.task())?;
+                Ok((Player::Run(policy), env, trained))
+            }
+            Source::Cell { study, cell, task } => {
+                let (config, t, mut policy) =
+                    metarl_lab::study_morphology::load_cell_policy(study, cell, *task)?;
+                check_body(name, &config.env, study)?;
+                // As the study's environments: its episode limit, the defaults otherwise.
+                let loco = LocomotionConfig {
+                    max_episode_steps: config.max_episode_steps,
+                    ..LocomotionConfig::default()
+                };
+                let mut env = Locomotion::new(Kind::from_name(&config.env)?, loco)?;
+                env.set_task(&t)?;
+                policy.reset();
+                let scales = match &t {
+                    Task::LegScale { scales } => scales
+                        .iter()
+                        .map(|s| format!("{s:.3}"))
+                        .collect::<Vec<_>>()
+                        .join("/"),
+                    other => format!("{other:?}"),
+                };
+                let which = if config.zero_shot() {
+                    "held-out"
+                } else {
+                    "training"
+                };
+                let title = format!("{} {cell}, {which} legs x{scales}", config.env);
+                Ok((Player::Cell(policy), env, title))
+            }
+        }
+    }
+
+    /// Refuses to draw one body with the other's command.
+    fn check_body(name: &str, trained: &str, dir: &std::path::Path) -> Result<()> {
+        if trained.starts_with(name) {
+            return Ok(());
+        }
+        Err(Error::Usage(format!(
+            "{}: this trained `{trained}`; use `metarl env {} rollout`",
+            dir.display(),
+            if trained.starts_with("ant") {
+                "ant"
+            } else {
+                "half-cheetah"
+            }
+        )))
+    }
+
     #[allow(clippy::too_many_arguments)]
     fn rollout(
         name: &str,
-        run: &std::path::Path,
+        source: &Source,
         episode: u64,
         seed: u64,
         max_steps: usize,
@@ -331,33 +472,7 @@ mod mujoco_cmd {
                 "positive integers",
             ));
         }
-        let (config, mut policy) = metarl_lab::train::load_policy(run)?;
-        let trained = config.env_name()?.to_string();
-        let kind = Kind::from_name(&trained).map_err(|_| {
-            Error::Usage(format!(
-                "{}: `env {name} rollout` plays runs of a MuJoCo body; this run trained `{trained}`",
-                run.display()
-            ))
-        })?;
-        if !trained.starts_with(name) {
-            return Err(Error::Usage(format!(
-                "{}: this run trained `{trained}`; use `metarl env {} rollout`",
-                run.display(),
-                if trained.starts_with("ant") {
-                    "ant"
-                } else {
-                    "half-cheetah"
-                }
-            )));
-        }
-        // The registry validates the run's options and sets its task; the concrete env is
-        // rebuilt from the same options because drawing needs the body's geometry.
-        let boxed = config.make_env()?;
-        let loco: LocomotionConfig = toml::Value::Table(config.env_options())
-            .try_into()
-            .map_err(|e: toml::de::Error| Error::Usage(format!("[env] options: {e}")))?;
-        let mut env = Locomotion::new(kind, loco)?;
-        env.set_task(&boxed.task())?;
+        let (mut policy, mut env, trained) = open(name, source)?;
         let limit = env.max_episode_steps().unwrap_or(1000);
         let max_steps = max_steps.min(limit);
         let mut obs = vec![0.0f32; env.observation_space().flat_dim()];
@@ -378,13 +493,12 @@ mod mujoco_cmd {
         gif.frame(&frame(&env, "start"), 10)?;
         let (mut frames, mut steps, mut ret) = (1usize, 0usize, 0.0f64);
         let delay = (every as f64 * env.dt() * 100.0).round().max(2.0) as u16;
+        let mut next = obs.clone();
         while steps < max_steps {
-            let info = match policy.act(&obs)? {
-                ActionBatch::Continuous(act) => env.step(ActionRef::Continuous(&act), &mut obs)?,
-                ActionBatch::Discrete(_) => {
-                    return Err(Error::Other(format!("{trained} takes continuous actions")));
-                }
-            };
+            let act = policy.act(&obs, &trained)?;
+            let info = env.step(ActionRef::Continuous(&act), &mut next)?;
+            policy.record(&act, info.reward, &obs);
+            std::mem::swap(&mut obs, &mut next);
             steps += 1;
             ret += info.reward;
             let last = info.done() || steps == max_steps;

@@ -487,3 +487,117 @@ fn a_figure_puts_finished_studies_of_one_experiment_side_by_side() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_study_cell_rolls_out_its_last_evaluation_on_the_held_out_body() {
+    let dir = tmp("cell-rollout");
+    let study = dir.join("study");
+    let st = study.to_str().unwrap();
+    let o = metarl(
+        &[
+            "study",
+            "morphology",
+            "--env",
+            "half-cheetah",
+            "--experiment",
+            "zeroshot",
+            "--preset",
+            "tiny",
+            "--seeds",
+            "1",
+            "--quiet",
+            "--out",
+            st,
+        ],
+        &dir,
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let s: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(study.join("summary.json")).unwrap()).unwrap();
+    let gif = dir.join("cell.gif");
+    for (cell, method) in [("mql-seed1", "td3-context"), ("mtppo-seed1", "mtppo")] {
+        let job = s["jobs"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|j| j["method"] == method)
+            .unwrap();
+        let points = job["points"].as_array().unwrap();
+        // The study evaluated point p on held-out task 0 with seed derive_seed(seed, [9, p, 0])
+        // and its episode e with derive_seed(that, [e]), as `--seed` and `--episode` do.
+        let seed = metarl_core::derive_seed(1, &[9, points.len() as u64 - 1, 0]);
+        let o = metarl(
+            &[
+                "env",
+                "half-cheetah",
+                "rollout",
+                "--study",
+                st,
+                "--cell",
+                cell,
+                "--seed",
+                &seed.to_string(),
+                "--max-steps",
+                "1000",
+                "--out",
+                gif.to_str().unwrap(),
+                "--format",
+                "json",
+            ],
+            &dir,
+        );
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        assert_eq!(r["steps"], 50, "{r}");
+        assert_eq!(
+            r["episode_return"],
+            points.last().unwrap()["per_task"][0],
+            "{cell}: {r}"
+        );
+        assert!(std::fs::read(&gif).unwrap().starts_with(b"GIF89a"));
+    }
+    // Unknown cells list the study's; a cell without a policy says why.
+    let rollout = |cell: &str| {
+        metarl(
+            &[
+                "env",
+                "half-cheetah",
+                "rollout",
+                "--study",
+                st,
+                "--cell",
+                cell,
+                "--out",
+                gif.to_str().unwrap(),
+            ],
+            &dir,
+        )
+    };
+    let o = rollout("mql-seed4");
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("mtppo-seed1, mql-seed1"));
+    std::fs::remove_file(study.join("cells/mtppo-seed1.policy.safetensors")).unwrap();
+    let o = rollout("mtppo-seed1");
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("mtppo-seed1.json") && err.contains("--resume"),
+        "{err}"
+    );
+    let o = metarl(
+        &[
+            "env",
+            "ant",
+            "rollout",
+            "--study",
+            st,
+            "--cell",
+            "mql-seed1",
+            "--out",
+            "x.gif",
+        ],
+        &dir,
+    );
+    assert!(String::from_utf8_lossy(&o.stderr).contains("metarl env half-cheetah rollout"));
+    let _ = std::fs::remove_dir_all(&dir);
+}

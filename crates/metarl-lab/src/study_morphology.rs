@@ -35,12 +35,13 @@ use crate::draw::Canvas;
 use crate::plot::{LineChart, Series};
 use crate::run::RunDir;
 use metarl_algos::mtppo::{MtPpo, MtPpoConfig};
+use metarl_algos::ppo::ActionBatch;
 use metarl_algos::ppo::{Ppo, PpoConfig};
 use metarl_algos::td3::Td3Config;
 use metarl_core::validate::{Validate, at_least, one_of};
 use metarl_core::vec_env::VecEnvSnapshot;
 use metarl_core::{Env, Error, Result, Task, derive_seed};
-use metarl_meta::mql::{AdaptConfig, AdaptStats, Mql, MqlConfig};
+use metarl_meta::mql::{AdaptConfig, AdaptStats, ContextPolicy, Mql, MqlConfig};
 use metarl_nn::Checkpoint;
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
@@ -839,6 +840,185 @@ pub fn run_job(
     }
 }
 
+/// File name ending of a finished cell's policy: `cells/<family>-seed<seed>.policy.safetensors`.
+pub const POLICY_SUFFIX: &str = ".policy.safetensors";
+
+/// The trained policy a finished cell kept, stepped by hand (to draw or inspect an episode):
+/// [`CellPolicy::reset`] at an episode's start, [`CellPolicy::act`] per observation,
+/// [`CellPolicy::record`] after each step. It plays the episodes the study's evaluation
+/// played.
+pub enum CellPolicy {
+    /// MT-PPO's deterministic policy (mean action, clipped into the box) with its
+    /// normalisation statistics frozen; `task_id` is the one-hot id appended to each
+    /// observation when the policy was trained with ids.
+    MtPpo {
+        /// The learner.
+        ppo: Box<Ppo>,
+        /// The task's one-hot id, if the policy observes ids.
+        task_id: Option<Vec<f32>>,
+    },
+    /// MQL's meta-trained actor with its context encoder (TD3-context: without adaptation,
+    /// which needs the meta-training buffers a finished cell does not keep).
+    Mql(Box<ContextPolicy>),
+}
+
+impl CellPolicy {
+    /// `mtppo` or `mql`.
+    pub fn family(&self) -> &'static str {
+        match self {
+            CellPolicy::MtPpo { .. } => "mtppo",
+            CellPolicy::Mql(_) => "mql",
+        }
+    }
+
+    /// Starts an episode (MQL's history is all zeros again).
+    pub fn reset(&mut self) {
+        if let CellPolicy::Mql(p) = self {
+            p.reset();
+        }
+    }
+
+    /// The deterministic action for the environment's observation `obs`.
+    pub fn act(&mut self, obs: &[f32]) -> Result<Vec<f32>> {
+        match self {
+            CellPolicy::MtPpo { ppo, task_id } => {
+                let batch = match task_id {
+                    None => ppo.act_deterministic(obs)?,
+                    Some(id) => {
+                        let mut x = obs.to_vec();
+                        x.extend_from_slice(id);
+                        ppo.act_deterministic(&x)?
+                    }
+                };
+                match batch {
+                    ActionBatch::Continuous(a) => Ok(a),
+                    ActionBatch::Discrete(_) => Err(Error::Other(
+                        "an MT-PPO policy of the morphology study acts continuously".into(),
+                    )),
+                }
+            }
+            CellPolicy::Mql(p) => p.act(obs),
+        }
+    }
+
+    /// Records the step just taken (`action` from `obs`, earning `reward`).
+    pub fn record(&mut self, action: &[f32], reward: f64, obs: &[f32]) {
+        if let CellPolicy::Mql(p) = self {
+            p.record(action, reward, obs);
+        }
+    }
+}
+
+/// Loads the policy that finished cell `cell` (`mtppo-seed1`, `mql-seed2`, ... as `--status`
+/// lists them) of the study in run folder `dir` kept, to act on evaluation task `task` (an
+/// index into `split.eval`; `make` builds the environments as the study did). Errors say
+/// which cells exist and, for a cell without a policy, why (running, not started, or finished
+/// by a version that did not keep policies).
+pub fn load_cell_policy_with(
+    dir: &Path,
+    cell: &str,
+    split: &TaskSplit,
+    make: &MakeEnv<'_>,
+    task: usize,
+) -> Result<(MorphologyConfig, CellPolicy)> {
+    let config = load_config(dir)?;
+    let cells: Vec<String> = families(&config)
+        .iter()
+        .flat_map(|f| config.seeds.iter().map(move |&s| Cells::stem(f, s)))
+        .collect();
+    if !cells.iter().any(|c| c == cell) {
+        return Err(Error::invalid("--cell", cell, cells.join(", ")));
+    }
+    if task >= split.eval.len() {
+        return Err(Error::invalid(
+            "--task",
+            task,
+            format!("an evaluation task index below {}", split.eval.len()),
+        ));
+    }
+    let cells_dir = dir.join(CELLS);
+    let path = cells_dir.join(format!("{cell}{POLICY_SUFFIX}"));
+    if !path.is_file() {
+        let why = if cells_dir.join(format!("{cell}.json")).is_file() {
+            format!(
+                "it finished before metarl kept the policies of finished cells; delete \
+                 {}/{cell}.json and `metarl study morphology --resume {}` trains it again (the \
+                 same bits)",
+                cells_dir.display(),
+                dir.display()
+            )
+        } else if cells_dir.join(format!("{cell}.safetensors")).is_file() {
+            "it has not finished (see `metarl study morphology --status`)".to_string()
+        } else {
+            "it has not started".to_string()
+        };
+        return Err(Error::Usage(format!(
+            "cell {cell} of {} has no trained policy: {why}",
+            dir.display()
+        )));
+    }
+    let ck = Checkpoint::load(&path)?;
+    if ck.require_meta("config")? != crate::config::to_toml_string(&config)? {
+        return Err(Error::Corrupt {
+            path: path.clone(),
+            what: "written by a study with another configuration than this run folder's".into(),
+        });
+    }
+    let env0 = make(&split.train[0])?;
+    let policy = if cell.starts_with("mql-") {
+        let mql = Mql::load(&ck, "mql", env0.observation_space(), env0.action_space())?;
+        CellPolicy::Mql(Box::new(mql.policy()?))
+    } else {
+        let mt = MtPpo::new(
+            config.mtppo.clone(),
+            split.train.clone(),
+            env0.observation_space(),
+            env0.action_space(),
+            0,
+        )?;
+        let task_id = match (config.mtppo.task_id, split.eval_ids[task]) {
+            (false, _) => None,
+            (true, Some(id)) => {
+                let mut v = vec![0.0; split.train.len()];
+                v[id] = 1.0;
+                Some(v)
+            }
+            (true, None) => {
+                return Err(Error::Usage(
+                    "this MT-PPO policy observes task ids; the evaluation task has none".into(),
+                ));
+            }
+        };
+        let seen = mt.prepare_env(make(&split.train[0])?, 0)?;
+        let ppo = Ppo::load(&ck, "ppo", seen.observation_space(), seen.action_space())?;
+        CellPolicy::MtPpo {
+            ppo: Box::new(ppo),
+            task_id,
+        }
+    };
+    Ok((config, policy))
+}
+
+/// [`load_cell_policy_with`] on the study's MuJoCo body: the config, evaluation task `task`
+/// (the held-out variant is task 0 of a zero-shot study) and the policy.
+#[cfg(feature = "mujoco")]
+pub fn load_cell_policy(
+    dir: &Path,
+    cell: &str,
+    task: usize,
+) -> Result<(MorphologyConfig, Task, CellPolicy)> {
+    let config = load_config(dir)?;
+    let split = split_for(&config)?;
+    let make = body_env(&config);
+    let (config, policy) = load_cell_policy_with(dir, cell, &split, &make, task)?;
+    let task = split
+        .eval
+        .get(task)
+        .cloned()
+        .ok_or_else(|| Error::invalid("--task", task, format!("below {}", split.eval.len())))?;
+    Ok((config, task, policy))
+}
+
 /// Where and how often the cells of a study checkpoint.
 struct Cells {
     dir: PathBuf,
@@ -852,6 +1032,8 @@ struct Cells {
 struct Cell<'a> {
     cells: &'a Cells,
     checkpoint: PathBuf,
+    /// Where the finished cell keeps its trained policy ([`load_cell_policy`]).
+    policy: PathBuf,
 }
 
 impl Cells {
@@ -882,6 +1064,7 @@ impl Cells {
         let cell = Cell {
             cells: self,
             checkpoint: self.dir.join(format!("{stem}.safetensors")),
+            policy: self.dir.join(format!("{stem}{POLICY_SUFFIX}")),
         };
         let curves = match family {
             "mtppo" => vec![run_mtppo(config, split, make, seed, Some(&cell))?],
@@ -925,6 +1108,13 @@ impl Cell<'_> {
     fn save(&self, mut ck: Checkpoint) -> Result<()> {
         ck.set_meta("config", self.cells.config.clone());
         ck.save(&self.checkpoint)
+    }
+
+    /// Keeps the trained policy of the finished cell (written before the curves that mark
+    /// the cell finished, so a finished cell always has it).
+    fn save_policy(&self, mut ck: Checkpoint) -> Result<()> {
+        ck.set_meta("config", self.cells.config.clone());
+        ck.save(&self.policy)
     }
 
     /// The step at which this cell stops as if killed, if before `target`.
@@ -1223,6 +1413,11 @@ fn run_mql(
             c.save(ck)?;
         }
     }
+    if let Some(c) = cell {
+        let mut ck = Checkpoint::new();
+        mql.save_policy(&mut ck, "mql")?;
+        c.save_policy(ck)?;
+    }
     let gradient_steps = mql.counters().updates;
     let wall = wall_before + started.elapsed().as_secs_f64();
     let mut out = Vec::new();
@@ -1386,6 +1581,11 @@ fn run_mtppo(
                 c.save(ck)?;
             }
         }
+    }
+    if let Some(c) = cell {
+        let mut ck = Checkpoint::new();
+        mt.ppo().save(&mut ck, "ppo")?;
+        c.save_policy(ck)?;
     }
     Ok(JobCurve {
         method: "mtppo".into(),

@@ -3,7 +3,7 @@
 //! `mujoco`) the tiny preset runs end to end on the seed's variants. A study interrupted
 //! mid-cell and resumed writes the files of an uninterrupted one.
 
-use metarl_core::{Env, Result, Task};
+use metarl_core::{ActionRef, Env, Result, Task, derive_seed};
 use metarl_lab::study_morphology::{self, MorphologyConfig, StudyOptions, TaskSplit};
 use std::path::{Path, PathBuf};
 
@@ -220,6 +220,54 @@ fn a_study_killed_mid_cell_resumes_to_the_same_files() {
     assert!(!cut.join("cells/mql-seed1.safetensors").exists());
     study_morphology::run_with(&c, &split, &nav, &o).unwrap();
     assert_same_study(&full, &cut);
+    // Every finished cell kept its trained policy, and it plays the episode of the study's
+    // last evaluation to the same return, whether the cell was killed twice or not.
+    for job in summary.jobs.iter().filter(|j| j.method != "mql") {
+        let family = if job.method == "mtppo" {
+            "mtppo"
+        } else {
+            "mql"
+        };
+        let cell = format!("{family}-seed{}", job.seed);
+        for dir in [&full, &cut] {
+            let (_, mut policy) =
+                study_morphology::load_cell_policy_with(dir, &cell, &split, &nav, 0).unwrap();
+            assert_eq!(policy.family(), family);
+            let point = job.points.len() as u64 - 1;
+            let seed = derive_seed(derive_seed(job.seed, &[9, point, 0]), &[0]);
+            let mut env = nav(&split.eval[0]).unwrap();
+            let mut obs = vec![0.0f32; env.observation_space().flat_dim()];
+            let mut next = obs.clone();
+            env.reset(Some(seed), &mut obs).unwrap();
+            policy.reset();
+            let mut ret = 0.0;
+            for _ in 0..c.max_episode_steps {
+                let a = policy.act(&obs).unwrap();
+                let info = env.step(ActionRef::Continuous(&a), &mut next).unwrap();
+                ret += info.reward;
+                policy.record(&a, info.reward, &obs);
+                std::mem::swap(&mut obs, &mut next);
+                if info.done() {
+                    break;
+                }
+            }
+            // TD3-context is the MQL cell's meta-trained policy, evaluated unadapted.
+            let want = job.points.last().unwrap().per_task[0];
+            assert_eq!(ret, want, "{} in {}", job.method, dir.display());
+        }
+    }
+    let e = study_morphology::load_cell_policy_with(&cut, "mql-seed9", &split, &nav, 0)
+        .err()
+        .unwrap();
+    assert!(
+        e.to_string()
+            .contains("mtppo-seed1, mtppo-seed2, mql-seed1"),
+        "{e}"
+    );
+    let e = study_morphology::load_cell_policy_with(&cut, "mql-seed1", &split, &nav, 1)
+        .err()
+        .unwrap();
+    assert!(e.to_string().contains("--task"), "{e}");
     assert_eq!(
         study_morphology::load_config(&cut).unwrap(),
         c,

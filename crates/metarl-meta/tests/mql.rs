@@ -162,3 +162,67 @@ fn same_seed_same_bits() {
     let c = train(&tasks, true, 800, 5);
     assert_ne!(a.nets().flat_params(), c.nets().flat_params());
 }
+
+#[test]
+fn a_policy_checkpoint_plays_like_the_learner_without_its_buffers() {
+    use metarl_core::{ActionRef, derive_seed};
+    use metarl_nn::Checkpoint;
+    let tasks = [goal(0.3, 0.2), goal(-0.2, 0.3)];
+    let mut m = train(&tasks, true, 800, 4);
+    let dir = std::env::temp_dir().join(format!("metarl-mql-policy-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let (full, small) = (dir.join("full.safetensors"), dir.join("policy.safetensors"));
+    let mut ck = Checkpoint::new();
+    m.save(&mut ck, "mql").unwrap();
+    ck.save(&full).unwrap();
+    let mut ck = Checkpoint::new();
+    m.save_policy(&mut ck, "mql").unwrap();
+    ck.save(&small).unwrap();
+    let size = |p: &std::path::Path| std::fs::metadata(p).unwrap().len();
+    // 800 transitions of 2-D navigation are a small part of a checkpoint of 64x64 networks
+    // with their Adam states; a million cheetah transitions are most of it.
+    assert!(
+        size(&small) < size(&full),
+        "{} vs {}",
+        size(&small),
+        size(&full)
+    );
+
+    let e0 = nav(&tasks[0]);
+    let ck = Checkpoint::load(&small).unwrap();
+    let mut p = Mql::load(&ck, "mql", e0.observation_space(), e0.action_space()).unwrap();
+    assert!(p.buffers().iter().all(|b| b.is_empty()));
+    assert_eq!(p.nets().flat_params(), m.nets().flat_params());
+    let want = eval(&mut m, &tasks);
+    assert_eq!(eval(&mut p, &tasks), want);
+
+    // Stepped by hand, the policy plays the episode `evaluate` plays (its reset seed).
+    let mut policy = m.policy().unwrap();
+    for (t, w) in tasks.iter().zip(&want) {
+        let mut env = nav(t);
+        let mut obs = vec![0.0f32; env.observation_space().flat_dim()];
+        let mut next = obs.clone();
+        env.reset(Some(derive_seed(7, &[0])), &mut obs).unwrap();
+        policy.reset();
+        let mut ret = 0.0;
+        for _ in 0..100 {
+            let a = policy.act(&obs).unwrap();
+            let info = env.step(ActionRef::Continuous(&a), &mut next).unwrap();
+            ret += info.reward;
+            policy.record(&a, info.reward, &obs);
+            std::mem::swap(&mut obs, &mut next);
+            if info.done() {
+                break;
+            }
+        }
+        assert_eq!(ret, *w);
+    }
+    assert!(
+        policy
+            .act(&[0.0])
+            .unwrap_err()
+            .to_string()
+            .contains("observation length")
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}

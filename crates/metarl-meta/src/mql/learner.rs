@@ -421,6 +421,14 @@ struct SavedMql {
     episodes: Vec<SavedEpisode>,
     /// Finished training episodes not yet drained: (task, return bits).
     finished: Vec<(usize, u64)>,
+    /// Whether the replay buffers were saved ([`Mql::save`]) or left out
+    /// ([`Mql::save_policy`]); checkpoints from before the field have them.
+    #[serde(default = "saved_with_replay")]
+    replay: bool,
+}
+
+fn saved_with_replay() -> bool {
+    true
 }
 
 fn bits32(xs: &[f32]) -> Vec<u32> {
@@ -575,6 +583,18 @@ impl Mql {
     /// their histories). Every random stream derives from the seed and the counters, so there
     /// is no generator state to save.
     pub fn save(&self, ck: &mut Checkpoint, prefix: &str) -> Result<()> {
+        self.save_parts(ck, prefix, true)
+    }
+
+    /// Stores the learner without its replay buffers (a few MB instead of hundreds): what a
+    /// finished run keeps to play or evaluate its policy. [`Mql::load`] reads it back with
+    /// empty buffers, so it acts and evaluates exactly as the saved learner; training or
+    /// adapting it again starts without the meta-training data.
+    pub fn save_policy(&self, ck: &mut Checkpoint, prefix: &str) -> Result<()> {
+        self.save_parts(ck, prefix, false)
+    }
+
+    fn save_parts(&self, ck: &mut Checkpoint, prefix: &str, replay: bool) -> Result<()> {
         self.nets.agent.save(ck, &format!("{prefix}.agent"))?;
         if let Some(e) = &self.nets.enc {
             ck.insert_vector(&format!("{prefix}.enc.actor"), &e.actor)?;
@@ -584,8 +604,10 @@ impl Mql {
             ck.insert_adam(&format!("{prefix}.enc.actor_adam"), &e.adam_actor)?;
             ck.insert_adam(&format!("{prefix}.enc.critic_adam"), &e.adam_critic)?;
         }
-        for (k, b) in self.buffers.iter().enumerate() {
-            b.save(ck, &format!("{prefix}.replay.{k}"))?;
+        if replay {
+            for (k, b) in self.buffers.iter().enumerate() {
+                b.save(ck, &format!("{prefix}.replay.{k}"))?;
+            }
         }
         ck.set_json(
             &format!("{prefix}.state"),
@@ -614,6 +636,7 @@ impl Mql {
                     .iter()
                     .map(|&(k, r)| (k, r.to_bits()))
                     .collect(),
+                replay,
             },
         )
     }
@@ -671,7 +694,9 @@ impl Mql {
             ck.restore_adam(&format!("{prefix}.enc.actor_adam"), &mut e.adam_actor)?;
             ck.restore_adam(&format!("{prefix}.enc.critic_adam"), &mut e.adam_critic)?;
         }
-        for (k, slot) in m.buffers.iter_mut().enumerate() {
+        // A policy checkpoint (`save_policy`) has no buffers: they stay empty.
+        let saved_buffers = if st.replay { m.buffers.len() } else { 0 };
+        for (k, slot) in m.buffers.iter_mut().enumerate().take(saved_buffers) {
             let b = ContextReplay::load(ck, &format!("{prefix}.replay.{k}"))?;
             if b.shape() != slot.shape() || b.capacity() != slot.capacity() {
                 return Err(corrupt(format!(
@@ -711,6 +736,15 @@ impl Mql {
             .map(|&(k, r)| (k, f64::from_bits(r)))
             .collect();
         Ok(m)
+    }
+
+    /// The deterministic meta-trained policy (TD3-context: the actor on `[obs, context]`),
+    /// to step by hand: it keeps the episode's history as [`Mql::evaluate`] does.
+    pub fn policy(&self) -> Result<ContextPolicy> {
+        Ok(ContextPolicy {
+            history: History::new(self.nets.shape),
+            nets: self.nets.try_clone()?,
+        })
     }
 
     /// Training episodes finished since the last call: (task, return).
@@ -1034,6 +1068,39 @@ fn features(nets: &mut MqlNets, b: &MqlBatch) -> Vec<f32> {
 /// Seeded deterministic episodes (episode `e` reset with `derive_seed(seed, [e])`, as
 /// [`metarl_algos::eval::evaluate_policy`] does), the context built online from the episode's
 /// own (action, reward, observation) tuples.
+/// An MQL actor with its episode's context, stepped by hand ([`Mql::policy`]): call
+/// [`ContextPolicy::reset`] at an episode's start, [`ContextPolicy::act`] for each observation
+/// and [`ContextPolicy::record`] with the step's outcome. The same actions as
+/// [`Mql::evaluate`] for the same episode.
+pub struct ContextPolicy {
+    nets: MqlNets,
+    history: History,
+}
+
+impl ContextPolicy {
+    /// Starts an episode: the history is all zeros again.
+    pub fn reset(&mut self) {
+        self.history.clear();
+    }
+
+    /// The deterministic action for `obs` given the episode so far.
+    pub fn act(&mut self, obs: &[f32]) -> Result<Vec<f32>> {
+        if obs.len() != self.nets.shape.obs_dim {
+            return Err(Error::invalid(
+                "observation length",
+                obs.len(),
+                self.nets.shape.obs_dim.to_string(),
+            ));
+        }
+        self.nets.act(obs, self.history.as_slice())
+    }
+
+    /// Records the step just taken: `action` from observation `obs`, which earned `reward`.
+    pub fn record(&mut self, action: &[f32], reward: f64, obs: &[f32]) {
+        self.history.push(action, reward as f32, obs);
+    }
+}
+
 fn evaluate_nets(
     nets: &mut MqlNets,
     env: &mut dyn Env,

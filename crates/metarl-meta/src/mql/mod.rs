@@ -18,7 +18,7 @@ pub mod proximal;
 pub mod replay;
 
 pub use context::{ContextEncoder, ContextShape, ContextWorkspace, History};
-pub use learner::{AdaptConfig, AdaptStats, Mql, MqlConfig, MqlCounters, MqlNets};
+pub use learner::{AdaptConfig, AdaptStats, ContextPolicy, Mql, MqlConfig, MqlCounters, MqlNets};
 pub use propensity::{
     LogisticConfig, LogisticRegression, WeightConfig, effective_sample_size, propensity_weights,
     proximal_coefficient,
