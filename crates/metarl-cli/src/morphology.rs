@@ -177,43 +177,12 @@ fn new_config(a: &MorphologyArgs) -> Result<MorphologyConfig> {
         sets.set_expr(s)?;
     }
     layers.push(sets);
-    // The preset's sizes depend on the body and experiment, so those keys are read before the
-    // layers are applied, and a flag that disagrees with a layer is refused, not overridden.
-    let pick = |key: &str, flag: Option<&str>| -> Result<Option<String>> {
-        let mut chosen: Option<(String, String)> = None;
-        for l in &layers {
-            match l.get(key) {
-                None => {}
-                Some(toml::Value::String(v)) => chosen = Some((v.clone(), l.source.clone())),
-                Some(other) => {
-                    return Err(Error::invalid(
-                        format!("{key} (in {})", l.source),
-                        other,
-                        "a string",
-                    ));
-                }
-            }
-        }
-        match (flag, chosen) {
-            (Some(f), Some((v, source))) if f != v => Err(Error::Usage(format!(
-                "--{key} {f} disagrees with {key} = \"{v}\" in {source}; give one of them"
-            ))),
-            (Some(f), _) => Ok(Some(f.to_string())),
-            (None, c) => Ok(c.map(|(v, _)| v)),
-        }
-    };
-    let env = pick("env", a.env.as_deref())?;
-    let experiment = pick("experiment", a.experiment.as_deref())?;
-    let preset = pick("preset", a.preset.as_deref())?.unwrap_or_else(|| "quick".into());
-    let (Some(env), Some(experiment)) = (env, experiment) else {
-        return Err(Error::Usage(
-            "which body and experiment? e.g. `metarl study morphology --env half-cheetah \
-             --experiment multitask` (or --resume RUN_DIR)"
-                .into(),
-        ));
-    };
-    let base = MorphologyConfig::preset(&preset, &env, &experiment)?;
-    let mut config = metarl_lab::config::resolve(&base, &layers)?;
+    let mut config = study_morphology::resolve_config(
+        &layers,
+        a.env.as_deref(),
+        a.experiment.as_deref(),
+        a.preset.as_deref(),
+    )?;
     if let Some(s) = &a.seeds {
         config.seeds = s.clone();
     }

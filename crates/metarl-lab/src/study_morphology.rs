@@ -186,6 +186,56 @@ impl MorphologyConfig {
     }
 }
 
+/// A study's config from layers (a config file, then `--set` overrides, ...) over the preset
+/// that the body, experiment and budget pick. Each of those three comes from its flag (`env`,
+/// `experiment`, `preset`: `None` when not given) or else from the key of that name in the last
+/// layer that has one (`preset` defaults to `quick`); a flag that disagrees with a layer is
+/// refused rather than silently overriding it. Keys, types and values are checked before any
+/// work starts.
+pub fn resolve_config(
+    layers: &[crate::config::Layer],
+    env: Option<&str>,
+    experiment: Option<&str>,
+    preset: Option<&str>,
+) -> Result<MorphologyConfig> {
+    let pick = |key: &str, flag: Option<&str>| -> Result<Option<String>> {
+        let mut chosen: Option<(String, String)> = None;
+        for l in layers {
+            match l.get(key) {
+                None => {}
+                Some(toml::Value::String(v)) => chosen = Some((v.clone(), l.source.clone())),
+                Some(other) => {
+                    return Err(Error::invalid(
+                        format!("{key} (in {})", l.source),
+                        other,
+                        "a string",
+                    ));
+                }
+            }
+        }
+        match (flag, chosen) {
+            (Some(f), Some((v, source))) if f != v => Err(Error::Usage(format!(
+                "--{key} {f} disagrees with {key} = \"{v}\" in {source}; give one of them"
+            ))),
+            (Some(f), _) => Ok(Some(f.to_string())),
+            (None, c) => Ok(c.map(|(v, _)| v)),
+        }
+    };
+    let env = pick("env", env)?;
+    let experiment = pick("experiment", experiment)?;
+    let preset = pick("preset", preset)?.unwrap_or_else(|| "quick".into());
+    let (Some(env), Some(experiment)) = (env, experiment) else {
+        return Err(Error::Usage(
+            "the morphology study needs `env` (half-cheetah or ant) and `experiment` (multitask \
+             or zeroshot), e.g. `metarl study morphology --env half-cheetah --experiment \
+             multitask` (or --resume RUN_DIR)"
+                .into(),
+        ));
+    };
+    let base = MorphologyConfig::preset(&preset, &env, &experiment)?;
+    crate::config::resolve(&base, layers)
+}
+
 impl Validate for MorphologyConfig {
     fn validate(&self) -> Result<()> {
         one_of("env", &self.env, &ENVS)?;

@@ -240,19 +240,8 @@ fn dispatch(
         Some("morphology") => {
             // `preset`, `env` and `experiment` pick the defaults (as the CLI's flags do),
             // `threads` how it runs; every other key is a morphology config key.
-            let preset = take_string(&mut layers, "preset")?.unwrap_or_else(|| "quick".into());
-            let missing = |k: &str| {
-                Error::Usage(format!(
-                    "study = \"morphology\" needs `{k}` (env: half-cheetah or ant; experiment: \
-                     multitask or zeroshot)"
-                ))
-            };
-            let env = take_string(&mut layers, "env")?.ok_or_else(|| missing("env"))?;
-            let experiment =
-                take_string(&mut layers, "experiment")?.ok_or_else(|| missing("experiment"))?;
             let threads = take_threads(&mut layers)?;
-            let base = study_morphology::MorphologyConfig::preset(&preset, &env, &experiment)?;
-            let cfg = metarl_lab::config::resolve(&base, &layers)?;
+            let cfg = study_morphology::resolve_config(&layers, None, None, None)?;
             let s = study_morphology::run(
                 &cfg,
                 &study_morphology::StudyOptions::new(
