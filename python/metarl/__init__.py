@@ -8,6 +8,8 @@
   copies in Rust without the GIL (also ``gymnasium.make_vec("metarl/Reach-v0", 8)``).
 - ``metarl.train(config)``: every learner and study of the CLI, from a dict or a TOML file;
   returns a :class:`RunResult` whose run folder loads back with :func:`metarl.load`.
+- ``metarl.load_cell(study_dir, "mql-seed1")``: the trained policy of a finished cell of a
+  morphology study, to play on the study's leg-scaled body (``make_env()``) by hand.
 - ``metarl.meta``: meta-training with the inner loops on a Ray cluster
   (``executor = "ray"``), ``resume`` of an interrupted run, and ``run_job`` for Ray workers.
 
@@ -32,18 +34,27 @@ from .vector import MetarlVectorEnv
 
 __version__ = _core.__version__
 __all__ = [
+    "CellPolicy",
     "GYM_IDS",
     "MetarlEnv",
     "MetarlVectorEnv",
     "Policy",
     "RunResult",
+    "derive_seed",
     "env_names",
     "gym_id",
     "load",
+    "load_cell",
     "make",
     "make_vec",
     "train",
 ]
+
+
+def derive_seed(seed: int, path: list[int]) -> int:
+    """The seed of a sub-stream as metarl derives every stream: episode ``e`` of an evaluation
+    seeded ``s`` resets with ``derive_seed(s, [e])``."""
+    return int(_core.derive_seed(int(seed), [int(p) for p in path]))
 
 
 def env_names() -> list[str]:
@@ -232,3 +243,54 @@ def load(run_dir: str | os.PathLike) -> Any:
 
         return theta_arrays(obj)
     return json.loads(obj)
+
+
+class CellPolicy:
+    """The trained policy of a finished cell of a morphology study (``metarl study
+    morphology``), loaded by :func:`load_cell`: MT-PPO's deterministic policy, or MQL's
+    meta-trained actor with its GRU context (TD3-context). Step it by hand: ``reset()`` at an
+    episode's start, ``act(obs)`` per observation, ``record(action, reward, obs)`` after each
+    step (MQL's context reads the episode so far; MT-PPO ignores it)."""
+
+    def __init__(self, handle: Any, study_dir: Path, cell: str):
+        self._p = handle
+        self.study_dir = study_dir
+        self.cell = cell
+        self.family: str = handle.family
+        self.env_name: str = handle.env_name
+        self.task: dict[str, Any] = json.loads(handle.task)
+        self.max_episode_steps: int = handle.max_episode_steps
+
+    def make_env(self, render_mode: str | None = None) -> MetarlEnv:
+        """The study's body on the task this policy was loaded for, as the study built it."""
+        return MetarlEnv(
+            self.env_name,
+            render_mode=render_mode,
+            task=self.task,
+            max_episode_steps=self.max_episode_steps,
+        )
+
+    def reset(self) -> None:
+        """Starts an episode (MQL's history is all zeros again)."""
+        self._p.reset()
+
+    def act(self, obs: Any) -> np.ndarray:
+        """The deterministic action for one observation."""
+        arr = np.ascontiguousarray(np.asarray(obs, dtype=np.float32), dtype="<f4")
+        if arr.ndim != 1:
+            raise ValueError(f"CellPolicy.act takes one observation; got shape {arr.shape}")
+        return np.frombuffer(self._p.act(arr.tobytes()), dtype="<f4").astype(np.float32)
+
+    def record(self, action: Any, reward: float, obs: Any) -> None:
+        """Records the step just taken: ``action`` from ``obs``, which earned ``reward``."""
+        a = np.ascontiguousarray(np.asarray(action, dtype=np.float32), dtype="<f4")
+        o = np.ascontiguousarray(np.asarray(obs, dtype=np.float32), dtype="<f4")
+        self._p.record(a.tobytes(), float(reward), o.tobytes())
+
+
+def load_cell(study_dir: str | os.PathLike, cell: str, task: int = 0) -> CellPolicy:
+    """The policy finished cell ``cell`` (``mtppo-seed1``, ``mql-seed2``, ... as ``metarl study
+    morphology --status`` lists them) of the study in ``study_dir`` kept, for the study's
+    evaluation task ``task`` (zero-shot: 0 is the held-out body)."""
+    handle = _core.load_cell(os.fspath(study_dir), str(cell), int(task))
+    return CellPolicy(handle, Path(study_dir), str(cell))

@@ -132,3 +132,40 @@ def test_td3_run_loads_back_as_a_policy(tmp_path):
     assert total == pytest.approx(policy.evaluate(episodes=1, seed=5)["mean_return"], rel=1e-12)
     with pytest.raises(ValueError, match="td3"):
         policy.params()
+
+
+def test_a_finished_morphology_cell_plays_its_last_evaluation_from_python(tmp_path):
+    r = metarl.train(
+        {
+            "study": "morphology",
+            "env": "half-cheetah",
+            "experiment": "zeroshot",
+            "preset": "tiny",
+            "seeds": [1],
+            "methods": ["mql", "td3-context"],
+            "mql": {"adapt": {"meta_updates": 0}},
+        },
+        runs=tmp_path,
+        out=tmp_path / "morph",
+    )
+    job = next(j for j in r.summary["jobs"] if j["method"] == "td3-context")
+    policy = metarl.load_cell(r.run_dir, "mql-seed1")
+    assert isinstance(policy, metarl.CellPolicy) and policy.family == "mql"
+    assert policy.task == {"kind": "leg-scale", "scales": r.summary["split"]["eval"][0]["scales"]}
+    env = policy.make_env()
+    # The study evaluated point p on held-out task 0 with seed derive_seed(seed, [9, p, 0]),
+    # its episode e resetting with derive_seed(that, [e]).
+    p = len(job["points"]) - 1
+    obs, _ = env.reset(seed=metarl.derive_seed(metarl.derive_seed(1, [9, p, 0]), [0]))
+    policy.reset()
+    total, done = 0.0, False
+    while not done:
+        a = policy.act(obs)
+        assert a.shape == env.action_space.shape
+        nxt, rew, term, trunc, _ = env.step(a)
+        total += rew
+        policy.record(a, rew, obs)
+        obs, done = nxt, term or trunc
+    assert total == job["points"][-1]["per_task"][0]
+    with pytest.raises(ValueError, match="mql-seed1"):
+        metarl.load_cell(r.run_dir, "mql-seed7")

@@ -503,3 +503,128 @@ pub fn load_run<'py>(py: Python<'py>, run_dir: PathBuf) -> PyResult<(String, Bou
         dir.display()
     ))))
 }
+
+/// `derive_seed(seed, path)`: the seed of a sub-stream, as metarl derives every stream (an
+/// episode `e` of an evaluation seeded `s` resets with `derive_seed(s, [e])`).
+#[pyfunction]
+pub fn derive_seed(seed: u64, path: Vec<u64>) -> u64 {
+    metarl_core::derive_seed(seed, &path)
+}
+
+/// The trained policy of a finished morphology-study cell, stepped by hand: `reset` at an
+/// episode's start, `act` per observation, `record` after each step (MQL keeps the episode's
+/// history for its context).
+#[pyclass(module = "metarl._core", name = "CellPolicy")]
+pub struct PyCellPolicy {
+    policy: Mutex<study_morphology::CellPolicy>,
+    env_name: String,
+    task_json: String,
+    max_episode_steps: usize,
+}
+
+#[pymethods]
+impl PyCellPolicy {
+    /// Starts an episode.
+    fn reset(&self) {
+        self.policy
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .reset();
+    }
+
+    /// The deterministic action (float32 bytes) for one observation (float32 bytes).
+    fn act<'py>(&self, py: Python<'py>, obs: &[u8]) -> PyResult<Bound<'py, PyBytes>> {
+        let o = f32_from(obs, "observation")?;
+        let mut policy = self.policy.lock().unwrap_or_else(|p| p.into_inner());
+        let a = policy.act(&o).py()?;
+        Ok(PyBytes::new(py, &f32_bytes(&a)))
+    }
+
+    /// Records the step just taken: `action` (float32 bytes) from `obs` (float32 bytes),
+    /// which earned `reward`.
+    fn record(&self, action: &[u8], reward: f64, obs: &[u8]) -> PyResult<()> {
+        let a = f32_from(action, "action")?;
+        let o = f32_from(obs, "observation")?;
+        self.policy
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .record(&a, reward, &o);
+        Ok(())
+    }
+
+    /// `mtppo` or `mql`.
+    #[getter]
+    fn family(&self) -> &'static str {
+        self.policy
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .family()
+    }
+
+    /// The study's body (`half-cheetah` or `ant`).
+    #[getter]
+    fn env_name(&self) -> String {
+        self.env_name.clone()
+    }
+
+    /// The evaluation task it was loaded for, as `metarl_core::Task` JSON.
+    #[getter]
+    fn task(&self) -> String {
+        self.task_json.clone()
+    }
+
+    /// The study's episode limit.
+    #[getter]
+    fn max_episode_steps(&self) -> usize {
+        self.max_episode_steps
+    }
+}
+
+/// Loads the policy finished cell `cell` (`mql-seed1`, ...) of the morphology study in
+/// `study_dir` kept, for the study's evaluation task `task`.
+#[pyfunction]
+#[pyo3(signature = (study_dir, cell, task=0))]
+pub fn load_cell(
+    py: Python<'_>,
+    study_dir: PathBuf,
+    cell: String,
+    task: usize,
+) -> PyResult<PyCellPolicy> {
+    let (config, t, policy) = py
+        .detach(|| load_cell_policy(&study_dir, &cell, task))
+        .py()?;
+    Ok(PyCellPolicy {
+        policy: Mutex::new(policy),
+        env_name: config.env.clone(),
+        task_json: json(&t).py()?,
+        max_episode_steps: config.max_episode_steps,
+    })
+}
+
+#[cfg(feature = "mujoco")]
+fn load_cell_policy(
+    dir: &Path,
+    cell: &str,
+    task: usize,
+) -> Result<(
+    study_morphology::MorphologyConfig,
+    metarl_core::Task,
+    study_morphology::CellPolicy,
+)> {
+    study_morphology::load_cell_policy(dir, cell, task)
+}
+
+#[cfg(not(feature = "mujoco"))]
+fn load_cell_policy(
+    _dir: &Path,
+    _cell: &str,
+    _task: usize,
+) -> Result<(
+    study_morphology::MorphologyConfig,
+    metarl_core::Task,
+    study_morphology::CellPolicy,
+)> {
+    Err(Error::Usage(
+        "morphology studies need the MuJoCo build of metarl (scripts/setup.sh builds it)".into(),
+    ))
+}
