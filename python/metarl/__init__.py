@@ -260,6 +260,10 @@ class CellPolicy:
         self.env_name: str = handle.env_name
         self.task: dict[str, Any] = json.loads(handle.task)
         self.max_episode_steps: int = handle.max_episode_steps
+        #: Training env steps behind the policy; ``finished`` is False for a running cell's
+        #: last checkpoint.
+        self.env_steps: int = handle.env_steps
+        self.finished: bool = handle.finished
 
     def make_env(self, render_mode: str | None = None) -> MetarlEnv:
         """The study's body on the task this policy was loaded for, as the study built it."""
@@ -289,8 +293,9 @@ class CellPolicy:
 
 
 def load_cell(study_dir: str | os.PathLike, cell: str, task: int = 0) -> CellPolicy:
-    """The policy finished cell ``cell`` (``mtppo-seed1``, ``mql-seed2``, ... as ``metarl study
-    morphology --status`` lists them) of the study in ``study_dir`` kept, for the study's
-    evaluation task ``task`` (zero-shot: 0 is the held-out body)."""
+    """The policy of cell ``cell`` (``mtppo-seed1``, ``mql-seed2``, ... as ``metarl study
+    morphology --status`` lists them) of the study in ``study_dir``: the one a finished cell
+    kept, or a running cell's learner at its last checkpoint; for the study's evaluation task
+    ``task`` (zero-shot: 0 is the held-out body)."""
     handle = _core.load_cell(os.fspath(study_dir), str(cell), int(task))
     return CellPolicy(handle, Path(study_dir), str(cell))

@@ -151,6 +151,7 @@ def test_a_finished_morphology_cell_plays_its_last_evaluation_from_python(tmp_pa
     job = next(j for j in r.summary["jobs"] if j["method"] == "td3-context")
     policy = metarl.load_cell(r.run_dir, "mql-seed1")
     assert isinstance(policy, metarl.CellPolicy) and policy.family == "mql"
+    assert policy.finished and policy.env_steps == job["points"][-1]["env_steps"]
     assert policy.task == {"kind": "leg-scale", "scales": r.summary["split"]["eval"][0]["scales"]}
     env = policy.make_env()
     # The study evaluated point p on held-out task 0 with seed derive_seed(seed, [9, p, 0]),

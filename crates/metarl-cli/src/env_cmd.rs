@@ -408,7 +408,7 @@ mod mujoco_cmd {
                 Ok((Player::Run(policy), env, trained))
             }
             Source::Cell { study, cell, task } => {
-                let (config, t, mut policy) =
+                let (config, t, mut policy, source) =
                     metarl_lab::study_morphology::load_cell_policy(study, cell, *task)?;
                 check_body(name, &config.env, study)?;
                 // As the study's environments: its episode limit, the defaults otherwise.
@@ -432,7 +432,12 @@ mod mujoco_cmd {
                 } else {
                     "training"
                 };
-                let title = format!("{} {cell}, {which} legs x{scales}", config.env);
+                let progress = if source.finished {
+                    String::new()
+                } else {
+                    format!(" at {}k steps", source.env_steps / 1000)
+                };
+                let title = format!("{} {cell}{progress}, {which} legs x{scales}", config.env);
                 Ok((Player::Cell(policy), env, title))
             }
         }

@@ -959,18 +959,18 @@ impl CellPolicy {
     }
 }
 
-/// Loads the policy that finished cell `cell` (`mtppo-seed1`, `mql-seed2`, ... as `--status`
-/// lists them) of the study in run folder `dir` kept, to act on evaluation task `task` (an
-/// index into `split.eval`; `make` builds the environments as the study did). Errors say
-/// which cells exist and, for a cell without a policy, why (running, not started, or finished
-/// by a version that did not keep policies).
+/// Loads the policy of cell `cell` (`mtppo-seed1`, `mql-seed2`, ... as `--status` lists them)
+/// of the study in run folder `dir`, to act on evaluation task `task` (an index into
+/// `split.eval`; `make` builds the environments as the study did): the policy a finished cell
+/// kept, or a running cell's learner at its last checkpoint. Errors say which cells exist and,
+/// for a cell without either, why.
 pub fn load_cell_policy_with(
     dir: &Path,
     cell: &str,
     split: &TaskSplit,
     make: &MakeEnv<'_>,
     task: usize,
-) -> Result<(MorphologyConfig, CellPolicy)> {
+) -> Result<(MorphologyConfig, CellPolicy, CellSource)> {
     let config = load_config(dir)?;
     let cells: Vec<String> = families(&config)
         .iter()
@@ -987,8 +987,15 @@ pub fn load_cell_policy_with(
         ));
     }
     let cells_dir = dir.join(CELLS);
-    let path = cells_dir.join(format!("{cell}{POLICY_SUFFIX}"));
-    if !path.is_file() {
+    // A finished cell's policy, else a running cell's last checkpoint (the learner as it was
+    // then, to watch a long run's progress).
+    let policy_file = cells_dir.join(format!("{cell}{POLICY_SUFFIX}"));
+    let checkpoint = cells_dir.join(format!("{cell}.safetensors"));
+    let (path, finished) = if policy_file.is_file() {
+        (policy_file, true)
+    } else if checkpoint.is_file() {
+        (checkpoint, false)
+    } else {
         let why = if cells_dir.join(format!("{cell}.json")).is_file() {
             format!(
                 "it finished before metarl kept the policies of finished cells; delete \
@@ -997,16 +1004,14 @@ pub fn load_cell_policy_with(
                 cells_dir.display(),
                 dir.display()
             )
-        } else if cells_dir.join(format!("{cell}.safetensors")).is_file() {
-            "it has not finished (see `metarl study morphology --status`)".to_string()
         } else {
-            "it has not started".to_string()
+            "it has not started (or not reached its first checkpoint)".to_string()
         };
         return Err(Error::Usage(format!(
             "cell {cell} of {} has no trained policy: {why}",
             dir.display()
         )));
-    }
+    };
     let ck = Checkpoint::load(&path)?;
     if ck.require_meta("config")? != crate::config::to_toml_string(&config)? {
         return Err(Error::Corrupt {
@@ -1015,9 +1020,12 @@ pub fn load_cell_policy_with(
         });
     }
     let env0 = make(&split.train[0])?;
-    let policy = if cell.starts_with("mql-") {
+    let (policy, env_steps) = if cell.starts_with("mql-") {
         let mql = Mql::load(&ck, "mql", env0.observation_space(), env0.action_space())?;
-        CellPolicy::Mql(Box::new(mql.policy()?))
+        (
+            CellPolicy::Mql(Box::new(mql.policy()?)),
+            mql.counters().global_step,
+        )
     } else {
         let mt = MtPpo::new(
             config.mtppo.clone(),
@@ -1041,32 +1049,53 @@ pub fn load_cell_policy_with(
         };
         let seen = mt.prepare_env(make(&split.train[0])?, 0)?;
         let ppo = Ppo::load(&ck, "ppo", seen.observation_space(), seen.action_space())?;
-        CellPolicy::MtPpo {
-            ppo: Box::new(ppo),
-            task_id,
-        }
+        let steps = ppo.counters().global_step;
+        (
+            CellPolicy::MtPpo {
+                ppo: Box::new(ppo),
+                task_id,
+            },
+            steps,
+        )
     };
-    Ok((config, policy))
+    Ok((
+        config,
+        policy,
+        CellSource {
+            env_steps,
+            finished,
+        },
+    ))
+}
+
+/// Where a loaded cell policy comes from.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct CellSource {
+    /// Training env steps behind the policy.
+    pub env_steps: u64,
+    /// Whether the cell had finished (its kept policy) or was still running (its last
+    /// checkpoint).
+    pub finished: bool,
 }
 
 /// [`load_cell_policy_with`] on the study's MuJoCo body: the config, evaluation task `task`
-/// (the held-out variant is task 0 of a zero-shot study) and the policy.
+/// (the held-out variant is task 0 of a zero-shot study), the policy and where it came from.
 #[cfg(feature = "mujoco")]
 pub fn load_cell_policy(
     dir: &Path,
     cell: &str,
     task: usize,
-) -> Result<(MorphologyConfig, Task, CellPolicy)> {
+) -> Result<(MorphologyConfig, Task, CellPolicy, CellSource)> {
     let config = load_config(dir)?;
     let split = split_for(&config)?;
     let make = body_env(&config);
-    let (config, policy) = load_cell_policy_with(dir, cell, &split, &make, task)?;
+    let (config, policy, source) = load_cell_policy_with(dir, cell, &split, &make, task)?;
     let task = split
         .eval
         .get(task)
         .cloned()
         .ok_or_else(|| Error::invalid("--task", task, format!("below {}", split.eval.len())))?;
-    Ok((config, task, policy))
+    Ok((config, task, policy, source))
 }
 
 /// Where and how often the cells of a study checkpoint.

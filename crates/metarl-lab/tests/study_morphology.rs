@@ -153,6 +153,13 @@ fn a_study_killed_mid_cell_resumes_to_the_same_files() {
     assert!(e.to_string().contains("--resume"), "{e}");
     assert!(cut.join("cells/mql-seed1.safetensors").is_file());
     assert!(!cut.join("summary.json").exists());
+    // A running cell plays its learner as of its last checkpoint (384 steps).
+    for cell in ["mtppo-seed1", "mql-seed1"] {
+        let (_, mut policy, source) =
+            study_morphology::load_cell_policy_with(&cut, cell, &split, &nav, 0).unwrap();
+        assert_eq!((source.finished, source.env_steps), (false, 384), "{cell}");
+        assert_eq!(policy.act(&[0.0; 2]).unwrap().len(), 2, "{cell}");
+    }
     // `--status` reads where the cells stand from their checkpoints' headers.
     let st = study_morphology::status(&cut).unwrap();
     let cells: Vec<&str> = st.iter().map(|c| c.cell.as_str()).collect();
@@ -230,9 +237,11 @@ fn a_study_killed_mid_cell_resumes_to_the_same_files() {
         };
         let cell = format!("{family}-seed{}", job.seed);
         for dir in [&full, &cut] {
-            let (_, mut policy) =
+            let (_, mut policy, source) =
                 study_morphology::load_cell_policy_with(dir, &cell, &split, &nav, 0).unwrap();
             assert_eq!(policy.family(), family);
+            assert!(source.finished);
+            assert_eq!(source.env_steps, job.points.last().unwrap().env_steps);
             let point = job.points.len() as u64 - 1;
             let seed = derive_seed(derive_seed(job.seed, &[9, point, 0]), &[0]);
             let mut env = nav(&split.eval[0]).unwrap();

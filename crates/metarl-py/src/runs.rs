@@ -520,10 +520,23 @@ pub struct PyCellPolicy {
     env_name: String,
     task_json: String,
     max_episode_steps: usize,
+    source: study_morphology::CellSource,
 }
 
 #[pymethods]
 impl PyCellPolicy {
+    /// Training env steps behind the policy.
+    #[getter]
+    fn env_steps(&self) -> u64 {
+        self.source.env_steps
+    }
+
+    /// Whether the cell had finished (else: a running cell's last checkpoint).
+    #[getter]
+    fn finished(&self) -> bool {
+        self.source.finished
+    }
+
     /// Starts an episode.
     fn reset(&self) {
         self.policy
@@ -580,8 +593,9 @@ impl PyCellPolicy {
     }
 }
 
-/// Loads the policy finished cell `cell` (`mql-seed1`, ...) of the morphology study in
-/// `study_dir` kept, for the study's evaluation task `task`.
+/// Loads the policy of cell `cell` (`mql-seed1`, ...) of the morphology study in `study_dir`
+/// (a finished cell's, or a running cell's last checkpoint) for the study's evaluation task
+/// `task`.
 #[pyfunction]
 #[pyo3(signature = (study_dir, cell, task=0))]
 pub fn load_cell(
@@ -590,7 +604,7 @@ pub fn load_cell(
     cell: String,
     task: usize,
 ) -> PyResult<PyCellPolicy> {
-    let (config, t, policy) = py
+    let (config, t, policy, source) = py
         .detach(|| load_cell_policy(&study_dir, &cell, task))
         .py()?;
     Ok(PyCellPolicy {
@@ -598,6 +612,7 @@ pub fn load_cell(
         env_name: config.env.clone(),
         task_json: json(&t).py()?,
         max_episode_steps: config.max_episode_steps,
+        source,
     })
 }
 
@@ -610,6 +625,7 @@ fn load_cell_policy(
     study_morphology::MorphologyConfig,
     metarl_core::Task,
     study_morphology::CellPolicy,
+    study_morphology::CellSource,
 )> {
     study_morphology::load_cell_policy(dir, cell, task)
 }
@@ -623,6 +639,7 @@ fn load_cell_policy(
     study_morphology::MorphologyConfig,
     metarl_core::Task,
     study_morphology::CellPolicy,
+    study_morphology::CellSource,
 )> {
     Err(Error::Usage(
         "morphology studies need the MuJoCo build of metarl (scripts/setup.sh builds it)".into(),
