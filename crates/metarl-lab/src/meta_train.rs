@@ -436,6 +436,7 @@ pub fn resume(
     let ck_path = run.file(CHECKPOINT);
     let (history, wall) = if ck_path.exists() {
         let ck = Checkpoint::load(&ck_path)?;
+        crate::run::warn_if_other_kernels(&ck);
         let saved = ck.require_meta("config")?;
         if saved != crate::config::to_toml_string(&strip_driving(config))? {
             return Err(Error::Usage(format!(

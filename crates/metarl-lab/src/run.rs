@@ -105,9 +105,39 @@ pub fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<()> {
     metarl_core::io::write_atomic_str(path, &(text + "\n"))
 }
 
+/// The warning to print when resuming from `ck`, if a build whose kernels compute other bits
+/// wrote it (another instruction set or metarl version; see `metarl_nn::kernels`): the run
+/// continues correctly, but not bit for bit as an uninterrupted one would have.
+pub fn other_kernels_warning(ck: &metarl_nn::Checkpoint) -> Option<String> {
+    let (theirs, ours) = ck.written_by_other_kernels()?;
+    Some(format!(
+        "warning: {} was written by a build whose kernels compute other bits (kernel \
+         fingerprint {theirs:016x}, this build's {ours:016x}: another instruction set or metarl \
+         version); the resumed run continues correctly but will not match an uninterrupted \
+         run bit for bit",
+        ck.source().display()
+    ))
+}
+
+/// Prints [`other_kernels_warning`] to stderr, if any (a resume is about to continue `ck`).
+pub fn warn_if_other_kernels(ck: &metarl_nn::Checkpoint) {
+    if let Some(w) = other_kernels_warning(ck) {
+        eprintln!("{w}");
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_checkpoint_of_this_build_resumes_without_a_kernel_warning() {
+        let mut ck = metarl_nn::Checkpoint::new();
+        ck.insert_vector("x", &[1.0, 2.0]).unwrap();
+        let bytes = ck.to_bytes().unwrap();
+        let back = metarl_nn::Checkpoint::from_bytes(&bytes, Path::new("c")).unwrap();
+        assert_eq!(other_kernels_warning(&back), None);
+    }
 
     #[test]
     fn stamps_are_utc_calendar_times() {

@@ -1169,6 +1169,7 @@ impl Cell<'_> {
             return Ok(None);
         }
         let ck = Checkpoint::load(&self.checkpoint)?;
+        crate::run::warn_if_other_kernels(&ck);
         if ck.require_meta("config")? != self.cells.config {
             return Err(Error::Usage(format!(
                 "{} was written by a study with another configuration",

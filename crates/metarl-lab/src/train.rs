@@ -619,7 +619,9 @@ pub fn resume_with_envs(
     let run = RunDir::open(run_dir)?;
     let ck_path = run.file(CHECKPOINT);
     let ck = if ck_path.exists() {
-        Some(Checkpoint::load(&ck_path)?)
+        let ck = Checkpoint::load(&ck_path)?;
+        crate::run::warn_if_other_kernels(&ck);
+        Some(ck)
     } else {
         None
     };

@@ -5,8 +5,9 @@
 //! normaliser statistics, ...) and string metadata (JSON values via [`Checkpoint::set_json`]).
 //! The file is standard safetensors, so Python's `safetensors.safe_open` reads it.
 //!
-//! Two metadata keys are reserved: `metarl.format` (currently [`FORMAT`]) and
-//! `metarl.checksum`, the CRC-32 (IEEE, as `zlib.crc32`) as 8 lower-case hex digits over, in
+//! Three metadata keys are reserved: `metarl.kernels`, the [`crate::kernels::fingerprint`] of
+//! the build that wrote the file (16 hex digits; older files lack it), `metarl.format`
+//! (currently [`FORMAT`]) and `metarl.checksum`, the CRC-32 (IEEE, as `zlib.crc32`) as 8 lower-case hex digits over, in
 //! order: for each tensor in name order, its name, `F32` and its shape; then each other
 //! metadata entry in key order (key, value); then each tensor's little-endian data in name
 //! order. Every string is preceded by its byte length and every shape entry is written as a
@@ -26,6 +27,7 @@ use std::path::{Path, PathBuf};
 pub const FORMAT: &str = "metarl-checkpoint-1";
 const KEY_FORMAT: &str = "metarl.format";
 const KEY_CHECKSUM: &str = "metarl.checksum";
+const KEY_KERNELS: &str = "metarl.kernels";
 const RESERVED_PREFIX: &str = "metarl.";
 
 /// One named tensor: a shape and its row-major data.
@@ -54,6 +56,9 @@ pub struct Checkpoint {
     source: PathBuf,
     tensors: BTreeMap<String, Tensor>,
     metadata: BTreeMap<String, String>,
+    /// The kernel fingerprint of the build that wrote the file (`None`: in memory, or a file
+    /// from before the key).
+    kernels: Option<u64>,
 }
 
 impl Default for Checkpoint {
@@ -69,7 +74,18 @@ impl Checkpoint {
             source: PathBuf::from("<memory>"),
             tensors: BTreeMap::new(),
             metadata: BTreeMap::new(),
+            kernels: None,
         }
+    }
+
+    /// When the file was written by a build whose kernels compute other bits than this one's
+    /// (another instruction set, or a version whose kernels changed): `(the file's, this
+    /// build's)` kernel fingerprints. A run resumed from it continues correctly but not bit
+    /// for bit as the uninterrupted run would have. `None` when they match, for files from
+    /// before the fingerprint was recorded, and for checkpoints built in memory.
+    pub fn written_by_other_kernels(&self) -> Option<(u64, u64)> {
+        let ours = crate::kernels::fingerprint();
+        self.kernels.filter(|&k| k != ours).map(|k| (k, ours))
     }
 
     /// The file this checkpoint was loaded from, or `<memory>`.
@@ -213,7 +229,9 @@ impl Checkpoint {
         adam.set_state(&m, v, t)
     }
 
-    fn checksum(&self) -> u32 {
+    /// The checksum of the contents, with `kernels` (the hex fingerprint the file records, if
+    /// any) as one more metadata entry in key order.
+    fn checksum(&self, kernels: Option<&str>) -> u32 {
         let mut c = Crc32::ieee();
         let put_str = |c: &mut Crc32, s: &str| {
             c.update(&(s.len() as u64).to_le_bytes());
@@ -227,7 +245,15 @@ impl Checkpoint {
                 c.update(&(d as u64).to_le_bytes());
             }
         }
-        for (k, v) in &self.metadata {
+        let mut meta: BTreeMap<&str, &str> = self
+            .metadata
+            .iter()
+            .map(|(k, v)| (k.as_str(), v.as_str()))
+            .collect();
+        if let Some(k) = kernels {
+            meta.insert(KEY_KERNELS, k);
+        }
+        for (k, v) in meta {
             put_str(&mut c, k);
             put_str(&mut c, v);
         }
@@ -239,8 +265,12 @@ impl Checkpoint {
         c.finish()
     }
 
-    /// The file's bytes (safetensors with format and checksum metadata).
+    /// The file's bytes (safetensors with format, kernel fingerprint and checksum metadata).
     pub fn to_bytes(&self) -> Result<Vec<u8>> {
+        self.to_bytes_with_kernels(&format!("{:016x}", crate::kernels::fingerprint()))
+    }
+
+    fn to_bytes_with_kernels(&self, kernels: &str) -> Result<Vec<u8>> {
         let bytes: Vec<(String, Vec<u8>, Vec<usize>)> = self
             .tensors
             .iter()
@@ -262,7 +292,11 @@ impl Checkpoint {
             .map(|(k, v)| (k.clone(), v.clone()))
             .collect();
         meta.insert(KEY_FORMAT.into(), FORMAT.into());
-        meta.insert(KEY_CHECKSUM.into(), format!("{:08x}", self.checksum()));
+        meta.insert(KEY_KERNELS.into(), kernels.into());
+        meta.insert(
+            KEY_CHECKSUM.into(),
+            format!("{:08x}", self.checksum(Some(kernels))),
+        );
         safetensors::serialize(views, Some(meta))
             .map_err(|e| Error::Other(format!("cannot serialise checkpoint: {e}")))
     }
@@ -302,6 +336,7 @@ impl Checkpoint {
         let stored = metadata
             .remove(KEY_CHECKSUM)
             .ok_or_else(|| corrupt(format!("no `{KEY_CHECKSUM}` metadata")))?;
+        let kernels_hex = metadata.remove(KEY_KERNELS);
         let mut tensors = BTreeMap::new();
         for (name, view) in st.tensors() {
             if view.dtype() != Dtype::F32 {
@@ -323,16 +358,23 @@ impl Checkpoint {
                 },
             );
         }
-        let ck = Checkpoint {
+        let mut ck = Checkpoint {
             source: path.to_path_buf(),
             tensors,
             metadata,
+            kernels: None,
         };
-        let computed = format!("{:08x}", ck.checksum());
+        let computed = format!("{:08x}", ck.checksum(kernels_hex.as_deref()));
         if stored != computed {
             return Err(corrupt(format!(
                 "checksum mismatch (stored {stored}, computed {computed}): the file is damaged"
             )));
+        }
+        if let Some(hex) = kernels_hex {
+            ck.kernels =
+                Some(u64::from_str_radix(&hex, 16).map_err(|_| {
+                    corrupt(format!("`{KEY_KERNELS}` is `{hex}`, not 16 hex digits"))
+                })?);
         }
         Ok(ck)
     }
@@ -379,6 +421,7 @@ impl Checkpoint {
             )));
         }
         metadata.remove(KEY_CHECKSUM);
+        metadata.remove(KEY_KERNELS);
         Ok(metadata)
     }
 
@@ -430,6 +473,37 @@ mod tests {
             Err(Error::Corrupt { what, .. }) => what,
             other => panic!("expected Error::Corrupt, got {other:?}"),
         }
+    }
+
+    #[test]
+    fn a_file_records_the_kernels_that_wrote_it() {
+        let c = sample();
+        assert_eq!(c.written_by_other_kernels(), None);
+        let bytes = c.to_bytes().unwrap();
+        let back = Checkpoint::from_bytes(&bytes, Path::new("a")).unwrap();
+        assert_eq!(back.written_by_other_kernels(), None);
+        assert_eq!(back.metadata, c.metadata);
+        // As another build (or CPU) would have written it.
+        let other = !crate::kernels::fingerprint();
+        let forged = c.to_bytes_with_kernels(&format!("{other:016x}")).unwrap();
+        let f = Checkpoint::from_bytes(&forged, Path::new("f")).unwrap();
+        assert_eq!(
+            f.written_by_other_kernels(),
+            Some((other, crate::kernels::fingerprint()))
+        );
+        assert_eq!(f.metadata, c.metadata);
+        // The fingerprint is covered by the checksum, and must be hex.
+        let bad = c.to_bytes_with_kernels("not-hex-at-all!!").unwrap();
+        let what = corrupt_what(Checkpoint::from_bytes(&bad, Path::new("g")));
+        assert!(what.contains("metarl.kernels"), "{what}");
+        let i = forged
+            .windows(16)
+            .position(|w| w == format!("{other:016x}").as_bytes())
+            .unwrap();
+        let mut flipped = forged.clone();
+        flipped[i] ^= 1;
+        let what = corrupt_what(Checkpoint::from_bytes(&flipped, Path::new("h")));
+        assert!(what.contains("checksum"), "{what}");
     }
 
     #[test]

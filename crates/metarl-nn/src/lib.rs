@@ -51,6 +51,7 @@ pub mod gradcheck;
 pub mod gru;
 pub mod heads;
 pub mod init;
+pub mod kernels;
 pub mod linear;
 pub mod mlp;
 pub mod optim;
