@@ -231,8 +231,8 @@ mod mujoco_cmd {
             out: PathBuf,
         },
         /// Plays one episode of a run's deterministic policy (`metarl train ppo|td3 --env
-        /// half-cheetah|ant ...`), or of a finished cell of a morphology study (--study,
-        /// --cell) on its leg-scaled body, and writes it as an animated GIF of stick drawings.
+        /// half-cheetah|ant ...`), or of a cell of a morphology study (--study, --cell) on its
+        /// leg-scaled body, and writes it as an animated GIF of stick drawings.
         Rollout {
             /// Run folder with a checkpoint.
             #[arg(long, value_name = "RUN_DIR", required_unless_present = "study")]
@@ -245,8 +245,9 @@ mod mujoco_cmd {
                 requires = "cell"
             )]
             study: Option<PathBuf>,
-            /// The study's finished cell to play, as `--status` lists them: mtppo-seed1,
-            /// mql-seed2 (MQL's meta-trained policy, i.e. TD3-context), ...
+            /// The study's cell to play, as `--status` lists them: mtppo-seed1, mql-seed2 (MQL's
+            /// meta-trained policy, i.e. TD3-context), ...; a running cell plays its last
+            /// checkpoint.
             #[arg(long, requires = "study")]
             cell: Option<String>,
             /// Which of the study's evaluation tasks to play on (zero-shot: 0, the held-out
@@ -348,7 +349,7 @@ mod mujoco_cmd {
     enum Source {
         /// A `metarl train` run folder.
         Run(PathBuf),
-        /// A finished cell of a morphology study, on one of its evaluation tasks.
+        /// A cell of a morphology study, on one of its evaluation tasks.
         Cell {
             study: PathBuf,
             cell: String,
