@@ -8,8 +8,8 @@
   copies in Rust without the GIL (also ``gymnasium.make_vec("metarl/Reach-v0", 8)``).
 - ``metarl.train(config)``: every learner and study of the CLI, from a dict or a TOML file;
   returns a :class:`RunResult` whose run folder loads back with :func:`metarl.load`.
-- ``metarl.load_cell(study_dir, "mql-seed1")``: the trained policy of a finished cell of a
-  morphology study, to play on the study's leg-scaled body (``make_env()``) by hand.
+- ``metarl.load_cell(study_dir, "mql-seed1")``: the trained policy of a cell of a morphology
+  study, to play on the study's leg-scaled body (``make_env()``) by hand.
 - ``metarl.meta``: meta-training with the inner loops on a Ray cluster
   (``executor = "ray"``), ``resume`` of an interrupted run, and ``run_job`` for Ray workers.
 
@@ -246,8 +246,8 @@ def load(run_dir: str | os.PathLike) -> Any:
 
 
 class CellPolicy:
-    """The trained policy of a finished cell of a morphology study (``metarl study
-    morphology``), loaded by :func:`load_cell`: MT-PPO's deterministic policy, or MQL's
+    """The trained policy of a cell of a morphology study (``metarl study morphology``; a
+    running cell's last checkpoint, see ``finished``), loaded by :func:`load_cell`: MT-PPO's deterministic policy, or MQL's
     meta-trained actor with its GRU context (TD3-context). Step it by hand: ``reset()`` at an
     episode's start, ``act(obs)`` per observation, ``record(action, reward, obs)`` after each
     step (MQL's context reads the episode so far; MT-PPO ignores it)."""

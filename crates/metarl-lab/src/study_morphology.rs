@@ -893,7 +893,8 @@ pub fn run_job(
 /// File name ending of a finished cell's policy: `cells/<family>-seed<seed>.policy.safetensors`.
 pub const POLICY_SUFFIX: &str = ".policy.safetensors";
 
-/// The trained policy a finished cell kept, stepped by hand (to draw or inspect an episode):
+/// A cell's trained policy (the one a finished cell kept, or a running cell's learner at its
+/// last checkpoint), stepped by hand (to draw or inspect an episode):
 /// [`CellPolicy::reset`] at an episode's start, [`CellPolicy::act`] per observation,
 /// [`CellPolicy::record`] after each step. It plays the episodes the study's evaluation
 /// played.

@@ -511,7 +511,8 @@ pub fn derive_seed(seed: u64, path: Vec<u64>) -> u64 {
     metarl_core::derive_seed(seed, &path)
 }
 
-/// The trained policy of a finished morphology-study cell, stepped by hand: `reset` at an
+/// The trained policy of a morphology-study cell (finished, or running: its last
+/// checkpoint), stepped by hand: `reset` at an
 /// episode's start, `act` per observation, `record` after each step (MQL keeps the episode's
 /// history for its context).
 #[pyclass(module = "metarl._core", name = "CellPolicy")]
