@@ -250,29 +250,34 @@ fn a_td3_run_rolls_out_like_its_evaluation() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// Runs a finished `tiny` zero-shot study of seed 1 on `env` into `out` (`extra` flags after
+/// the standard ones) and asserts it succeeded.
+fn tiny_study(env: &str, out: &Path, extra: &[&str], cwd: &Path) {
+    let mut args = vec![
+        "study",
+        "morphology",
+        "--env",
+        env,
+        "--experiment",
+        "zeroshot",
+        "--preset",
+        "tiny",
+        "--seeds",
+        "1",
+        "--quiet",
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    let o = metarl(&args, cwd);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
 #[test]
 fn study_status_lists_every_cell() {
     let dir = tmp("status");
     let out = dir.join("study");
-    let o = metarl(
-        &[
-            "study",
-            "morphology",
-            "--env",
-            "half-cheetah",
-            "--experiment",
-            "zeroshot",
-            "--preset",
-            "tiny",
-            "--seeds",
-            "1",
-            "--quiet",
-            "--out",
-            out.to_str().unwrap(),
-        ],
-        &dir,
-    );
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    tiny_study("half-cheetah", &out, &[], &dir);
     let o = metarl(
         &[
             "study",
@@ -319,40 +324,19 @@ fn an_mql_ablation_is_one_set_flag_and_a_saved_config_repeats_the_study() {
     let dir = tmp("ablation");
     let a = dir.join("a");
     let b = dir.join("b");
-    let study = |extra: &[&str], out: &Path| {
-        let mut args = vec![
-            "study",
-            "morphology",
-            "--quiet",
-            "--out",
-            out.to_str().unwrap(),
-        ];
-        args.extend_from_slice(extra);
-        let o = metarl(&args, &dir);
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        let s: serde_json::Value =
-            serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
-        s
+    let summary = |out: &Path| -> serde_json::Value {
+        serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap()
     };
-    let sa = study(
-        &[
-            "--env",
-            "half-cheetah",
-            "--experiment",
-            "zeroshot",
-            "--preset",
-            "tiny",
-            "--seeds",
-            "1",
-            "--methods",
-            "mql",
-            "--set",
-            "mql.adapt.propensity=false",
-            "--set",
-            "mql.adapt.fixed_lambda=0.25",
-        ],
-        &a,
-    );
+    let ablation = [
+        "--methods",
+        "mql",
+        "--set",
+        "mql.adapt.propensity=false",
+        "--set",
+        "mql.adapt.fixed_lambda=0.25",
+    ];
+    tiny_study("half-cheetah", &a, &ablation, &dir);
+    let sa = summary(&a);
     let job = &sa["jobs"][0];
     let adaptations = job["adaptation"].as_array().unwrap();
     assert!(adaptations.len() >= 2, "{job}");
@@ -374,7 +358,20 @@ fn an_mql_ablation_is_one_set_flag_and_a_saved_config_repeats_the_study() {
     let cfg = a.join("config.toml");
     let text = std::fs::read_to_string(&cfg).unwrap();
     assert!(text.contains("propensity = false") && text.contains("fixed_lambda = 0.25"));
-    let sb = study(&["--config", cfg.to_str().unwrap()], &b);
+    let o = metarl(
+        &[
+            "study",
+            "morphology",
+            "--quiet",
+            "--out",
+            b.to_str().unwrap(),
+            "--config",
+            cfg.to_str().unwrap(),
+        ],
+        &dir,
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let sb = summary(&b);
     assert_eq!(sb["jobs"][0]["points"], job["points"]);
     assert_eq!(sb["jobs"][0]["adaptation"], job["adaptation"]);
     let _ = std::fs::remove_dir_all(&dir);
@@ -398,25 +395,7 @@ fn a_figure_puts_finished_studies_of_one_experiment_side_by_side() {
     let dir = tmp("figure");
     let s = |p: &Path| p.to_str().unwrap().to_string();
     for (env, out) in [("half-cheetah", "hc"), ("ant", "ant")] {
-        let o = metarl(
-            &[
-                "study",
-                "morphology",
-                "--env",
-                env,
-                "--experiment",
-                "zeroshot",
-                "--preset",
-                "tiny",
-                "--seeds",
-                "1",
-                "--quiet",
-                "--out",
-                &s(&dir.join(out)),
-            ],
-            &dir,
-        );
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        tiny_study(env, &dir.join(out), &[], &dir);
     }
     let fig = dir.join("fig3.png");
     let studies = format!("{},{}", s(&dir.join("hc")), s(&dir.join("ant")));
@@ -493,25 +472,7 @@ fn a_study_cell_rolls_out_its_last_evaluation_on_the_held_out_body() {
     let dir = tmp("cell-rollout");
     let study = dir.join("study");
     let st = study.to_str().unwrap();
-    let o = metarl(
-        &[
-            "study",
-            "morphology",
-            "--env",
-            "half-cheetah",
-            "--experiment",
-            "zeroshot",
-            "--preset",
-            "tiny",
-            "--seeds",
-            "1",
-            "--quiet",
-            "--out",
-            st,
-        ],
-        &dir,
-    );
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    tiny_study("half-cheetah", &study, &[], &dir);
     let s: serde_json::Value =
         serde_json::from_slice(&std::fs::read(study.join("summary.json")).unwrap()).unwrap();
     let gif = dir.join("cell.gif");

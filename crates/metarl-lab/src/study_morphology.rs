@@ -570,11 +570,16 @@ pub fn run(config: &MorphologyConfig, opts: &StudyOptions) -> Result<MorphologyS
 #[cfg(not(feature = "mujoco"))]
 pub fn run(config: &MorphologyConfig, _opts: &StudyOptions) -> Result<MorphologySummary> {
     config.validate()?;
-    Err(Error::Usage(format!(
-        "`metarl study morphology --env {}` needs the MuJoCo environments: build with \
-         `--features mujoco` (cargo build -p metarl-cli --features mujoco) after scripts/setup.sh",
-        config.env
-    )))
+    Err(needs_mujoco(&config.env))
+}
+
+/// The error of a MuJoCo study in a build without MuJoCo: how to build it.
+#[cfg(not(feature = "mujoco"))]
+fn needs_mujoco(env: &str) -> Error {
+    Error::Usage(format!(
+        "`metarl study morphology --env {env}` needs the MuJoCo environments: build with \
+         `--features mujoco` (cargo build -p metarl-cli --features mujoco) after scripts/setup.sh"
+    ))
 }
 
 /// Runs the study with any environment factory (`make(task)` builds an environment already
@@ -1079,14 +1084,20 @@ pub struct CellSource {
     pub finished: bool,
 }
 
+/// What [`load_cell_policy`] gives: the study's config, the evaluation task, the policy and
+/// where it came from.
+pub type LoadedCell = (MorphologyConfig, Task, CellPolicy, CellSource);
+
+/// Without MuJoCo a study's bodies cannot be built; says how to build them.
+#[cfg(not(feature = "mujoco"))]
+pub fn load_cell_policy(dir: &Path, _cell: &str, _task: usize) -> Result<LoadedCell> {
+    Err(needs_mujoco(&load_config(dir)?.env))
+}
+
 /// [`load_cell_policy_with`] on the study's MuJoCo body: the config, evaluation task `task`
 /// (the held-out variant is task 0 of a zero-shot study), the policy and where it came from.
 #[cfg(feature = "mujoco")]
-pub fn load_cell_policy(
-    dir: &Path,
-    cell: &str,
-    task: usize,
-) -> Result<(MorphologyConfig, Task, CellPolicy, CellSource)> {
+pub fn load_cell_policy(dir: &Path, cell: &str, task: usize) -> Result<LoadedCell> {
     let config = load_config(dir)?;
     let split = split_for(&config)?;
     let make = body_env(&config);

@@ -606,7 +606,7 @@ pub fn load_cell(
     task: usize,
 ) -> PyResult<PyCellPolicy> {
     let (config, t, policy, source) = py
-        .detach(|| load_cell_policy(&study_dir, &cell, task))
+        .detach(|| study_morphology::load_cell_policy(&study_dir, &cell, task))
         .py()?;
     Ok(PyCellPolicy {
         policy: Mutex::new(policy),
@@ -615,34 +615,4 @@ pub fn load_cell(
         max_episode_steps: config.max_episode_steps,
         source,
     })
-}
-
-#[cfg(feature = "mujoco")]
-fn load_cell_policy(
-    dir: &Path,
-    cell: &str,
-    task: usize,
-) -> Result<(
-    study_morphology::MorphologyConfig,
-    metarl_core::Task,
-    study_morphology::CellPolicy,
-    study_morphology::CellSource,
-)> {
-    study_morphology::load_cell_policy(dir, cell, task)
-}
-
-#[cfg(not(feature = "mujoco"))]
-fn load_cell_policy(
-    _dir: &Path,
-    _cell: &str,
-    _task: usize,
-) -> Result<(
-    study_morphology::MorphologyConfig,
-    metarl_core::Task,
-    study_morphology::CellPolicy,
-    study_morphology::CellSource,
-)> {
-    Err(Error::Usage(
-        "morphology studies need the MuJoCo build of metarl (scripts/setup.sh builds it)".into(),
-    ))
 }
