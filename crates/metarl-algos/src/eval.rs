@@ -22,6 +22,26 @@ pub struct EvalStats {
     pub returns: Vec<f64>,
 }
 
+impl EvalStats {
+    /// The statistics of finished episodes: their returns in order, how many succeeded and
+    /// their total length in steps (`returns` must not be empty).
+    pub fn from_episodes(returns: Vec<f64>, successes: usize, total_length: usize) -> Self {
+        let episodes = returns.len();
+        assert!(episodes > 0, "statistics of no episodes");
+        let k = episodes as f64;
+        let mean = returns.iter().sum::<f64>() / k;
+        let var = returns.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / k;
+        EvalStats {
+            episodes,
+            mean_return: mean,
+            std_return: var.sqrt(),
+            success_rate: successes as f64 / k,
+            mean_length: total_length as f64 / k,
+            returns,
+        }
+    }
+}
+
 /// Runs `episodes` episodes on `env` (episode e reset with `derive_seed(seed, [e])`), at most
 /// `max_steps` steps each, taking the first row of whatever `act` returns for an observation.
 pub fn evaluate_policy(
@@ -55,15 +75,5 @@ pub fn evaluate_policy(
         successes += usize::from(success);
         returns.push(ret);
     }
-    let k = episodes as f64;
-    let mean = returns.iter().sum::<f64>() / k;
-    let var = returns.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / k;
-    Ok(EvalStats {
-        episodes,
-        mean_return: mean,
-        std_return: var.sqrt(),
-        success_rate: successes as f64 / k,
-        mean_length: lengths as f64 / k,
-        returns,
-    })
+    Ok(EvalStats::from_episodes(returns, successes, lengths))
 }

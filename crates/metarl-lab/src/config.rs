@@ -257,8 +257,21 @@ where
     Ok(value)
 }
 
+/// The first line of a deserialiser's message, with serde's Rust type names ("expected
+/// usize") said as a user would read them ("an integer >= 0").
 fn clean(msg: &str) -> String {
-    msg.lines().next().unwrap_or(msg).trim().to_string()
+    let line = msg.lines().next().unwrap_or(msg).trim();
+    let Some((_, expected)) = line.rsplit_once("expected ") else {
+        return line.to_string();
+    };
+    match expected.trim() {
+        "usize" | "u64" => "an integer >= 0".to_string(),
+        "u32" => format!("an integer from 0 to {}", u32::MAX),
+        "u16" => format!("an integer from 0 to {}", u16::MAX),
+        "u8" => format!("an integer from 0 to {}", u8::MAX),
+        "i32" => format!("an integer from {} to {}", i32::MIN, i32::MAX),
+        _ => line.to_string(),
+    }
 }
 
 /// Serialises a config as TOML (for the run folder's `config.toml`).
@@ -372,6 +385,12 @@ mod tests {
         assert!(
             e.contains("`env.mode`") && e.contains("medium") && e.contains("fast"),
             "{e}"
+        );
+        // Out of an unsigned field's range: said as a range, not as serde's type name.
+        let e = with(&["episodes=-1"]).unwrap_err().to_string();
+        assert_eq!(
+            e,
+            "invalid value for `episodes`: -1 (allowed: an integer >= 0)"
         );
         assert!(with(&["novalue"]).is_err());
     }

@@ -3,12 +3,13 @@
 //! a follow camera, a gridworld's map with the agent, and simple drawings of `nav2d`,
 //! `pendulum` and `cartpole`.
 //!
-//! The per-type functions ([`reach`], [`LocoView`], ...) draw a concrete environment; the CLI's
-//! GIFs (`metarl env reach render`, `metarl env half-cheetah rollout`) use them. [`Renderer`]
-//! draws any registry environment behind `dyn Env` (the Python package's `render()`): it
-//! keeps a concrete twin of the environment and copies the source's task and mid-episode state
-//! into it ([`Env::save_state`]) before drawing, so the stepped environment itself needs no
-//! drawing code and vectorised copies can be drawn the same way.
+//! The per-type functions ([`reach`], `LocoView` with the `mujoco` feature, ...) draw a
+//! concrete environment; the CLI's GIFs (`metarl env reach render`, `metarl env half-cheetah
+//! rollout`) use them. [`Renderer`] draws any registry environment behind `dyn Env` (the
+//! Python package's `render()`): it keeps a concrete twin of the environment and copies the
+//! source's task and mid-episode state into it ([`Env::save_state`]) before drawing, so the
+//! stepped environment itself needs no drawing code and vectorised copies can be drawn the
+//! same way.
 
 use crate::draw::{self, Canvas};
 use metarl_core::{Env, Error, Result};

@@ -1136,15 +1136,5 @@ fn evaluate_nets(
         successes += usize::from(success);
         returns.push(ret);
     }
-    let k = episodes as f64;
-    let mean = returns.iter().sum::<f64>() / k;
-    let var = returns.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / k;
-    Ok(EvalStats {
-        episodes,
-        mean_return: mean,
-        std_return: var.sqrt(),
-        success_rate: successes as f64 / k,
-        mean_length: lengths as f64 / k,
-        returns,
-    })
+    Ok(EvalStats::from_episodes(returns, successes, lengths))
 }
