@@ -15,7 +15,10 @@
 //! The run folder holds `config.toml` ([`MorphologyConfig`]), `metrics.csv` (one row per
 //! method, seed and evaluation), `curve.csv` (mean, min, max and std over seeds per method and
 //! evaluation point), `return_vs_steps.png`, `summary.json` ([`MorphologySummary`]) and
-//! `report.md`.
+//! `report.md`. While the study runs, `tb/<method>-seed<seed>/` holds one TensorBoard run per
+//! curve (`tensorboard --logdir DIR/tb`): every evaluation as it happens (`eval/return`, per
+//! task `eval/return_task<k>`, `train/episode_return`, and for adapted MQL `adapt/ess`,
+//! `adapt/lambda`, `adapt/propensity_accuracy`).
 //!
 //! **Resuming.** Every (method, seed) cell checkpoints itself into `cells/` of the run folder
 //! after every `checkpoint_every`-th evaluation ([`StudyOptions::checkpoint_every`]):
@@ -34,6 +37,7 @@
 use crate::draw::Canvas;
 use crate::plot::{LineChart, Series};
 use crate::run::RunDir;
+use crate::tensorboard::EventWriter;
 use metarl_algos::mtppo::{MtPpo, MtPpoConfig};
 use metarl_algos::ppo::ActionBatch;
 use metarl_algos::ppo::{Ppo, PpoConfig};
@@ -614,6 +618,7 @@ pub fn run_with(
         every: opts.checkpoint_every,
         stop_after: opts.stop_after,
         config: crate::config::to_toml_string(config)?,
+        board: run.file(BOARD),
     };
     std::fs::create_dir_all(&cells.dir).map_err(|e| Error::io(&cells.dir, e))?;
     let jobs: Vec<(String, u64)> = families(config)
@@ -631,6 +636,12 @@ pub fn run_with(
             config.seeds.len(),
             config.total_steps,
             opts.threads.min(jobs.len())
+        );
+        eprintln!(
+            "  live curves: tensorboard --logdir {}; progress: metarl study morphology \
+             --status {}",
+            cells.board.display(),
+            run.path.display()
         );
     }
     let started = Instant::now();
@@ -1117,6 +1128,8 @@ struct Cells {
     stop_after: Option<u64>,
     /// The study's config as TOML, stored with every checkpoint and compared on load.
     config: String,
+    /// Root of the curves' TensorBoard runs (`tb/`).
+    board: PathBuf,
 }
 
 /// One cell's checkpoint file and progress.
@@ -1150,7 +1163,15 @@ impl Cells {
                     path: done.clone(),
                     what: format!("not a finished cell: {e}"),
                 })?;
-            return Ok(saved.iter().map(SavedCurve::restore).collect());
+            let curves: Vec<JobCurve> = saved.iter().map(SavedCurve::restore).collect();
+            // Cells finished by a version without boards get theirs now.
+            for c in &curves {
+                let run = Self::stem(&c.method, c.seed);
+                if !self.board.join(&run).is_dir() {
+                    Board::start(&self.board, &run, &c.points, &c.adaptation)?;
+                }
+            }
+            return Ok(curves);
         }
         let cell = Cell {
             cells: self,
@@ -1212,6 +1233,109 @@ impl Cell<'_> {
     /// The step at which this cell stops as if killed, if before `target`.
     fn stop_before(&self, target: u64) -> Option<u64> {
         self.cells.stop_after.filter(|&s| s < target)
+    }
+}
+
+/// Subfolder of a run folder with one TensorBoard run per curve (`tb/<method>-seed<seed>`).
+pub const BOARD: &str = "tb";
+
+/// The TensorBoard run of one curve. It is rebuilt from the curve's points whenever its cell
+/// starts, fresh or resumed: an event file cannot be cut back to a checkpoint, and a cell
+/// killed after an evaluation it had not checkpointed would otherwise show that evaluation
+/// twice. (The rebuilt points carry the wall time of the rebuild; steps and values are the
+/// curve's.)
+struct Board {
+    events: EventWriter,
+    /// Adaptations per evaluation point (one per evaluation task; 0 without adaptation).
+    adaptations: usize,
+}
+
+impl Board {
+    /// Replaces `root/run`'s event files by one holding `points` (and their `adaptation`,
+    /// evaluation-task-major within a point).
+    fn start(
+        root: &Path,
+        run: &str,
+        points: &[EvalPoint],
+        adaptation: &[AdaptStats],
+    ) -> Result<Board> {
+        let dir = root.join(run);
+        std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
+        for entry in std::fs::read_dir(&dir).map_err(|e| Error::io(&dir, e))? {
+            let path = entry.map_err(|e| Error::io(&dir, e))?.path();
+            let is_events = path
+                .file_name()
+                .and_then(|n| n.to_str())
+                .is_some_and(|n| n.starts_with("events.out.tfevents."));
+            if is_events {
+                std::fs::remove_file(&path).map_err(|e| Error::io(&path, e))?;
+            }
+        }
+        let mut board = Board {
+            events: EventWriter::create(&dir)?,
+            adaptations: adaptation.len().checked_div(points.len()).unwrap_or(0),
+        };
+        let n = board.adaptations;
+        for (i, p) in points.iter().enumerate() {
+            let a = adaptation.get(i * n..(i + 1) * n).unwrap_or_default();
+            board.write(p, a)?;
+        }
+        board.events.flush()?;
+        Ok(board)
+    }
+
+    /// Adds the curve's newest point: the last of `points`, with the adaptations of it at the
+    /// end of `adaptation`.
+    fn push(&mut self, points: &[EvalPoint], adaptation: &[AdaptStats]) -> Result<()> {
+        let Some(p) = points.last() else {
+            return Ok(());
+        };
+        let n = self.adaptations.min(adaptation.len());
+        self.write(p, &adaptation[adaptation.len() - n..])?;
+        // Flushed per point, so TensorBoard shows a running study's evaluations as they come.
+        self.events.flush()
+    }
+
+    fn write(&mut self, p: &EvalPoint, adaptation: &[AdaptStats]) -> Result<()> {
+        let step = p.env_steps as i64;
+        let mut scalar = |tag: &str, v: f64| -> Result<()> {
+            // NaN marks "none" (no training episode finished yet, no propensity model).
+            if v.is_finite() {
+                self.events.add_scalar(tag, step, v as f32)?;
+            }
+            Ok(())
+        };
+        scalar("eval/return", p.eval_return)?;
+        for (k, v) in p.per_task.iter().enumerate() {
+            scalar(&format!("eval/return_task{k}"), *v)?;
+        }
+        scalar("train/episode_return", p.train_return)?;
+        if !adaptation.is_empty() {
+            let avg =
+                |f: fn(&AdaptStats) -> f64| mean(&adaptation.iter().map(f).collect::<Vec<_>>());
+            scalar("adapt/ess", avg(|a| a.ess))?;
+            scalar("adapt/lambda", avg(|a| a.lambda))?;
+            scalar("adapt/propensity_accuracy", avg(|a| a.propensity_accuracy))?;
+        }
+        Ok(())
+    }
+}
+
+impl Cell<'_> {
+    /// The board of this cell's curve `method`, rebuilt from its points so far.
+    fn board(
+        &self,
+        method: &str,
+        seed: u64,
+        points: &[EvalPoint],
+        adaptation: &[AdaptStats],
+    ) -> Result<Board> {
+        Board::start(
+            &self.cells.board,
+            &Cells::stem(method, seed),
+            points,
+            adaptation,
+        )
     }
 }
 
@@ -1464,6 +1588,21 @@ fn run_mql(
             &mut adapt_stats,
         )?;
     }
+    // A board per curve of the cell, with whether it is the adapted one.
+    let mut boards = Vec::new();
+    if let Some(c) = cell {
+        if want("mql") {
+            let b = if adapt {
+                c.board("mql", seed, &adapted_points, &adapt_stats)?
+            } else {
+                c.board("mql", seed, &plain_points, &[])?
+            };
+            boards.push((adapt, b));
+        }
+        if want("td3-context") {
+            boards.push((false, c.board("td3-context", seed, &plain_points, &[])?));
+        }
+    }
     while mql.counters().global_step < config.total_steps {
         let target = next_eval.min(config.total_steps);
         if let Some(s) = cell.and_then(|c| c.stop_before(target)) {
@@ -1484,6 +1623,13 @@ fn run_mql(
             &mut adapted_points,
             &mut adapt_stats,
         )?;
+        for (adapted, b) in &mut boards {
+            if *adapted {
+                b.push(&adapted_points, &adapt_stats)?;
+            } else {
+                b.push(&plain_points, &[])?;
+            }
+        }
         if let Some(c) = cell
             && done < config.total_steps
             && c.due(plain_points.len())
@@ -1626,6 +1772,10 @@ fn run_mtppo(
                 )
             }
         };
+    let mut board = match cell {
+        Some(c) => Some(c.board("mtppo", seed, &points, &[])?),
+        None => None,
+    };
     let mut recent = Vec::new();
     while start < iterations {
         let it = start;
@@ -1652,6 +1802,9 @@ fn run_mtppo(
                 train_return: mean(&recent),
             });
             recent.clear();
+            if let Some(b) = &mut board {
+                b.push(&points, &[])?;
+            }
             if let Some(c) = cell
                 && it + 1 < iterations
                 && c.due(points.len())

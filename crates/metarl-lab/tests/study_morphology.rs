@@ -286,6 +286,115 @@ fn a_study_killed_mid_cell_resumes_to_the_same_files() {
     std::fs::remove_dir_all(&cut).unwrap();
 }
 
+/// Every (tag, step, value) of the one event file in `dir/tb/<run>`.
+fn board(dir: &Path, run: &str) -> Vec<(String, i64, f32)> {
+    let d = dir.join("tb").join(run);
+    let files: Vec<PathBuf> = std::fs::read_dir(&d)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    assert_eq!(files.len(), 1, "{files:?}");
+    let ev = metarl_lab::tensorboard::read_events(&files[0]).unwrap();
+    assert_eq!(ev.file_version.as_deref(), Some("brain.Event:2"));
+    ev.scalars
+        .into_iter()
+        .map(|s| (s.tag, s.step, s.value))
+        .collect()
+}
+
+fn tagged(board: &[(String, i64, f32)], tag: &str) -> Vec<(i64, f32)> {
+    board
+        .iter()
+        .filter(|(t, ..)| t == tag)
+        .map(|(_, s, v)| (*s, *v))
+        .collect()
+}
+
+#[test]
+fn tensorboard_runs_follow_the_curves_through_kills_and_resumes() {
+    let mut c = MorphologyConfig::preset("tiny", "half-cheetah", "zeroshot").unwrap();
+    c.seeds = vec![1];
+    c.total_steps = 1152;
+    let split = TaskSplit::zeroshot(vec![goal(0.4, 0.3), goal(-0.3, 0.4)], goal(0.1, 0.5));
+    let runs = ["mtppo-seed1", "mql-seed1", "td3-context-seed1"];
+    let full = tmp("tb-full");
+    let s = study_morphology::run_with(&c, &split, &nav, &opts(&full, 2)).unwrap();
+    assert_eq!(s.jobs.len(), runs.len());
+    for job in &s.jobs {
+        let run = format!("{}-seed{}", job.method, job.seed);
+        let b = board(&full, &run);
+        let at = |f: fn(&study_morphology::EvalPoint) -> f64| -> Vec<(i64, f32)> {
+            job.points
+                .iter()
+                .filter(|p| f(p).is_finite())
+                .map(|p| (p.env_steps as i64, f(p) as f32))
+                .collect()
+        };
+        assert_eq!(tagged(&b, "eval/return"), at(|p| p.eval_return), "{run}");
+        assert_eq!(
+            tagged(&b, "eval/return_task0"),
+            at(|p| p.per_task[0]),
+            "{run}"
+        );
+        // No training episode has finished at the first point: that NaN is left out.
+        let train = tagged(&b, "train/episode_return");
+        assert_eq!(train, at(|p| p.train_return), "{run}");
+        assert!(train.len() < job.points.len(), "{run}");
+        // Only the adapted curve has adaptation figures, one per evaluation.
+        let lambda = tagged(&b, "adapt/lambda");
+        if job.method == "mql" {
+            let want: Vec<(i64, f32)> = job
+                .points
+                .iter()
+                .zip(&job.adaptation)
+                .map(|(p, a)| (p.env_steps as i64, a.lambda as f32))
+                .collect();
+            assert_eq!(lambda, want);
+            // Before training there is no meta-training data to weigh: no ESS (NaN) then.
+            let ess = job.adaptation.iter().filter(|a| a.ess.is_finite()).count();
+            assert!(ess + 1 >= job.points.len(), "{:?}", job.adaptation);
+            assert_eq!(tagged(&b, "adapt/ess").len(), ess);
+        } else {
+            assert!(lambda.is_empty(), "{run}");
+        }
+    }
+    // Killed after an evaluation it had not checkpointed (cells checkpoint every second
+    // evaluation: at 384 steps, not at 768), then resumed: the boards show every evaluation
+    // once, as an uninterrupted study's do.
+    let cut = tmp("tb-cut");
+    let mut o = opts(&cut, 2);
+    o.checkpoint_every = 2;
+    o.stop_after = Some(900);
+    study_morphology::run_with(&c, &split, &nav, &o).unwrap_err();
+    for run in runs {
+        let steps: Vec<i64> = tagged(&board(&cut, run), "eval/return")
+            .iter()
+            .map(|p| p.0)
+            .collect();
+        assert_eq!(
+            steps,
+            [0, 384, 768],
+            "{run}: the boards show work past the checkpoint"
+        );
+    }
+    o.resume = true;
+    o.stop_after = None;
+    study_morphology::run_with(&c, &split, &nav, &o).unwrap();
+    for run in runs {
+        assert_eq!(board(&cut, run), board(&full, run), "{run}");
+    }
+    // A finished study without boards (from a version before them) gets them on resume.
+    std::fs::remove_dir_all(full.join("tb")).unwrap();
+    let mut o = opts(&full, 1);
+    o.resume = true;
+    study_morphology::run_with(&c, &split, &nav, &o).unwrap();
+    for run in runs {
+        assert_eq!(board(&full, run), board(&cut, run), "{run}");
+    }
+    std::fs::remove_dir_all(&full).unwrap();
+    std::fs::remove_dir_all(&cut).unwrap();
+}
+
 #[test]
 fn configs_are_checked_before_work() {
     let e = MorphologyConfig::preset("quick", "hopper", "multitask").unwrap_err();
