@@ -26,6 +26,46 @@ fn ok_json(out: std::process::Output) -> serde_json::Value {
 }
 
 /// Width and height from a PNG's signature and IHDR chunk.
+/// Every (tag, step, value) of the one event file of the TensorBoard run `dir`.
+fn board(dir: &Path) -> Vec<(String, i64, f32)> {
+    let ev = metarl_lab::tensorboard::find_event_file(dir)
+        .unwrap_or_else(|| panic!("no event file in {}", dir.display()));
+    metarl_lab::tensorboard::read_events(&ev)
+        .unwrap()
+        .scalars
+        .into_iter()
+        .map(|s| (s.tag, s.step, s.value))
+        .collect()
+}
+
+fn tagged(board: &[(String, i64, f32)], tag: &str) -> Vec<(i64, f32)> {
+    board
+        .iter()
+        .filter(|(t, ..)| t == tag)
+        .map(|(_, s, v)| (*s, *v))
+        .collect()
+}
+
+/// curve.csv's per-seed columns (after `skip` leading columns and the 5 aggregate ones) of the
+/// rows whose first field is `method` (all rows when `None`), as TensorBoard's `(step, value)`.
+fn seed_columns(curve: &str, method: Option<&str>, seeds: usize) -> Vec<Vec<(i64, f32)>> {
+    let mut out = vec![Vec::new(); seeds];
+    for line in curve.lines().skip(1) {
+        let mut f: Vec<&str> = line.split(',').collect();
+        if let Some(m) = method {
+            if f[0] != m {
+                continue;
+            }
+            f.remove(0);
+        }
+        let it: f64 = f[0].parse().unwrap();
+        for (j, col) in out.iter_mut().enumerate() {
+            col.push((it as i64, f[5 + j].parse::<f64>().unwrap() as f32));
+        }
+    }
+    out
+}
+
 fn png_size(path: &Path) -> (u32, u32) {
     let b = std::fs::read(path).unwrap();
     assert_eq!(&b[..8], b"\x89PNG\r\n\x1a\n", "PNG signature");
@@ -163,6 +203,14 @@ fn reach_ppo_smoke_study_writes_its_run_folder() {
         assert!((p[1] - mean).abs() < 1e-12, "row {i}: {p:?}");
         assert_eq!((p[2], p[3]), (lo, hi), "row {i}: {p:?}");
         assert!(p[4] >= 0.0 && per.iter().all(|v| (0.0..=1.0).contains(v)));
+    }
+    // TensorBoard: one run per seed with that seed's curve.
+    for (seed, col) in ["12345", "320", "420"]
+        .iter()
+        .zip(seed_columns(&curve, None, 3))
+    {
+        let b = board(&out.join(format!("tb/ppo-seed{seed}")));
+        assert_eq!(tagged(&b, "eval/success"), col, "seed {seed}");
     }
     // The same study on one thread gives the same numbers (and, without --seeds, the same
     // default seeds: the curve's header names them).
@@ -408,6 +456,23 @@ fn grasp_reach_smoke_study_compares_four_methods_fairly() {
     assert_eq!(rows("pretrain.csv"), 3 * 3 * 3);
     assert_eq!(rows("metrics.csv"), 4 * 30 * 3);
     assert_eq!(rows("curve.csv"), 4 * 3);
+    // TensorBoard: a run per method and seed with its fine-tuning curve (curve.csv's seed
+    // column) and, for the meta-learners, the 3 pre-training meta-iterations.
+    let curve = std::fs::read_to_string(out.join("curve.csv")).unwrap();
+    let seeds = s["seeds"].as_array().unwrap();
+    for name in ["maml", "reptile", "mh-reptile", "random"] {
+        let cols = seed_columns(&curve, Some(name), seeds.len());
+        for (seed, col) in seeds.iter().zip(cols) {
+            let b = board(&out.join(format!("tb/{name}-seed{seed}")));
+            assert_eq!(tagged(&b, "eval/success"), col, "{name} seed {seed}");
+            let steps: Vec<i64> = tagged(&b, "pretrain/theta_step")
+                .iter()
+                .map(|p| p.0)
+                .collect();
+            let want: &[i64] = if name == "random" { &[] } else { &[0, 1, 2] };
+            assert_eq!(steps, want, "{name} seed {seed}");
+        }
+    }
 
     // One thread: the same bits everywhere but the wall times.
     let one = tmp("grasp-1");

@@ -20,7 +20,8 @@
 //! The run folder holds `config.toml`, `pretrain.csv` (one row per method, seed and
 //! meta-iteration), `metrics.csv` (one row per method, target, seed and PPO iteration),
 //! `curve.csv` (the aggregated curves), `success_vs_iteration.png`, `summary.json`
-//! ([`GraspSummary`]) and `report.md`. Every file but the wall times is independent of the
+//! ([`GraspSummary`]), `report.md` and `tb/<method>-seed<seed>/` (TensorBoard: fine-tuning
+//! success per PPO iteration, pre-training per meta-iteration). Every file but the wall times is independent of the
 //! thread count.
 
 use crate::finetune::{self, Aggregate, REPORT_SEEDS, SUCCESS_THRESHOLD, fmt_iter};
@@ -1204,6 +1205,7 @@ pub fn run(config: &GraspConfig, opts: &StudyOptions) -> Result<GraspSummary> {
     }
     finetune::write_text(&run, "metrics.csv", &metrics)?;
     finetune::write_text(&run, "curve.csv", &curve)?;
+    write_boards(&run, seeds, &aggs, &pre)?;
     plot(&aggs, config).save_png(&run.file("success_vs_iteration.png"))?;
     run.write_summary(&summary)?;
     finetune::write_text(&run, "report.md", &report(config, &summary))?;
@@ -1212,6 +1214,38 @@ pub fn run(config: &GraspConfig, opts: &StudyOptions) -> Result<GraspSummary> {
 
 fn mean(v: &[f64]) -> f64 {
     v.iter().sum::<f64>() / v.len().max(1) as f64
+}
+
+/// `tb/<method>-seed<seed>`: the fine-tuning curve and, for a meta-learner, its pre-training
+/// (`pretrain/train_success`, `pretrain/train_return`, `pretrain/theta_step` per
+/// meta-iteration).
+fn write_boards(
+    run: &RunDir,
+    seeds: &[u64],
+    aggs: &[Aggregate],
+    pre: &[Vec<Pretrained>],
+) -> Result<()> {
+    for (m, agg) in Method::ALL.iter().zip(aggs) {
+        for (i, &seed) in seeds.iter().enumerate() {
+            let mut w = finetune::seed_board(run, m.name(), seeds, i, agg)?;
+            let mine = pre
+                .iter()
+                .flatten()
+                .filter(|p| p.method == *m && p.seed == seed);
+            for it in mine.flat_map(|p| &p.iterations) {
+                let step = it.iteration as i64;
+                if let Some(v) = it.success_rate {
+                    w.add_scalar("pretrain/train_success", step, v as f32)?;
+                }
+                if let Some(v) = it.mean_return {
+                    w.add_scalar("pretrain/train_return", step, v as f32)?;
+                }
+                w.add_scalar("pretrain/theta_step", step, it.theta_step as f32)?;
+            }
+            w.flush()?;
+        }
+    }
+    Ok(())
 }
 
 fn write_pretrain_csv(run: &RunDir, pre: &[Vec<Pretrained>]) -> Result<()> {

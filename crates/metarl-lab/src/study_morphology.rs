@@ -1259,20 +1259,8 @@ impl Board {
         points: &[EvalPoint],
         adaptation: &[AdaptStats],
     ) -> Result<Board> {
-        let dir = root.join(run);
-        std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
-        for entry in std::fs::read_dir(&dir).map_err(|e| Error::io(&dir, e))? {
-            let path = entry.map_err(|e| Error::io(&dir, e))?.path();
-            let is_events = path
-                .file_name()
-                .and_then(|n| n.to_str())
-                .is_some_and(|n| n.starts_with("events.out.tfevents."));
-            if is_events {
-                std::fs::remove_file(&path).map_err(|e| Error::io(&path, e))?;
-            }
-        }
         let mut board = Board {
-            events: EventWriter::create(&dir)?,
+            events: EventWriter::replace(&root.join(run))?,
             adaptations: adaptation.len().checked_div(points.len()).unwrap_or(0),
         };
         let n = board.adaptations;

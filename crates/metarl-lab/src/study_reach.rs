@@ -13,7 +13,8 @@
 //!
 //! The run folder holds `config.toml` (the [`StudyConfig`]), `metrics.csv` (one row per target,
 //! seed and iteration), `curve.csv` (the aggregated curve), `success_vs_iteration.png`,
-//! `summary.json` ([`StudySummary`]) and `report.md`.
+//! `summary.json` ([`StudySummary`]), `report.md` and `tb/ppo-seed<seed>/` (TensorBoard: the
+//! seed's success per PPO iteration, `eval/success`).
 
 use crate::finetune::{self, fmt_iter};
 pub use crate::finetune::{
@@ -264,6 +265,9 @@ pub fn run(config: &StudyConfig, opts: &StudyOptions) -> Result<StudySummary> {
     let agg = aggregate(&finetune::curves(&results, config.seeds.len(), nt));
     write_metrics(&run, config, &targets, &results)?;
     write_curve(&run, &agg, &config.seeds)?;
+    for i in 0..config.seeds.len() {
+        finetune::seed_board(&run, "ppo", &config.seeds, i, &agg)?.flush()?;
+    }
     plot(&agg, config).save_png(&run.file("success_vs_iteration.png"))?;
 
     let counts = finetune::total_counts(&results);

@@ -112,6 +112,23 @@ impl EventWriter {
         Ok(w)
     }
 
+    /// Creates `dir` if needed, deletes the event files already in it and starts a new one:
+    /// a run rewritten from a record (a study's curve so far) rather than appended to.
+    pub fn replace(dir: &Path) -> Result<Self> {
+        std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+        for entry in std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))? {
+            let path = entry.map_err(|e| Error::io(dir, e))?.path();
+            let is_events = path
+                .file_name()
+                .and_then(|n| n.to_str())
+                .is_some_and(|n| n.starts_with("events.out.tfevents."));
+            if is_events {
+                std::fs::remove_file(&path).map_err(|e| Error::io(&path, e))?;
+            }
+        }
+        Self::create(dir)
+    }
+
     fn write_payload(&mut self, payload: &[u8]) -> Result<()> {
         self.buf.clear();
         frame(payload, &mut self.buf);
