@@ -26,24 +26,11 @@ fn ok_json(out: std::process::Output) -> serde_json::Value {
 }
 
 /// Width and height from a PNG's signature and IHDR chunk.
-/// Every (tag, step, value) of the one event file of the TensorBoard run `dir`.
-fn board(dir: &Path) -> Vec<(String, i64, f32)> {
+/// The one event file of the TensorBoard run `dir`.
+fn board(dir: &Path) -> metarl_lab::tensorboard::EventFile {
     let ev = metarl_lab::tensorboard::find_event_file(dir)
         .unwrap_or_else(|| panic!("no event file in {}", dir.display()));
-    metarl_lab::tensorboard::read_events(&ev)
-        .unwrap()
-        .scalars
-        .into_iter()
-        .map(|s| (s.tag, s.step, s.value))
-        .collect()
-}
-
-fn tagged(board: &[(String, i64, f32)], tag: &str) -> Vec<(i64, f32)> {
-    board
-        .iter()
-        .filter(|(t, ..)| t == tag)
-        .map(|(_, s, v)| (*s, *v))
-        .collect()
+    metarl_lab::tensorboard::read_events(&ev).unwrap()
 }
 
 /// curve.csv's per-seed columns (after `skip` leading columns and the 5 aggregate ones) of the
@@ -210,7 +197,7 @@ fn reach_ppo_smoke_study_writes_its_run_folder() {
         .zip(seed_columns(&curve, None, 3))
     {
         let b = board(&out.join(format!("tb/ppo-seed{seed}")));
-        assert_eq!(tagged(&b, "eval/success"), col, "seed {seed}");
+        assert_eq!(b.series("eval/success"), col, "seed {seed}");
     }
     // The same study on one thread gives the same numbers (and, without --seeds, the same
     // default seeds: the curve's header names them).
@@ -464,8 +451,9 @@ fn grasp_reach_smoke_study_compares_four_methods_fairly() {
         let cols = seed_columns(&curve, Some(name), seeds.len());
         for (seed, col) in seeds.iter().zip(cols) {
             let b = board(&out.join(format!("tb/{name}-seed{seed}")));
-            assert_eq!(tagged(&b, "eval/success"), col, "{name} seed {seed}");
-            let steps: Vec<i64> = tagged(&b, "pretrain/theta_step")
+            assert_eq!(b.series("eval/success"), col, "{name} seed {seed}");
+            let steps: Vec<i64> = b
+                .series("pretrain/theta_step")
                 .iter()
                 .map(|p| p.0)
                 .collect();

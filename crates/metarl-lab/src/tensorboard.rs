@@ -176,6 +176,17 @@ pub struct EventFile {
     pub scalars: Vec<Scalar>,
 }
 
+impl EventFile {
+    /// The `(step, value)` pairs of one tag, in file order.
+    pub fn series(&self, tag: &str) -> Vec<(i64, f32)> {
+        self.scalars
+            .iter()
+            .filter(|s| s.tag == tag)
+            .map(|s| (s.step, s.value))
+            .collect()
+    }
+}
+
 struct Cursor<'a> {
     data: &'a [u8],
     pos: usize,

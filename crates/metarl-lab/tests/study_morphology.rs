@@ -286,8 +286,8 @@ fn a_study_killed_mid_cell_resumes_to_the_same_files() {
     std::fs::remove_dir_all(&cut).unwrap();
 }
 
-/// Every (tag, step, value) of the one event file in `dir/tb/<run>`.
-fn board(dir: &Path, run: &str) -> Vec<(String, i64, f32)> {
+/// The one event file in `dir/tb/<run>`.
+fn board(dir: &Path, run: &str) -> metarl_lab::tensorboard::EventFile {
     let d = dir.join("tb").join(run);
     let files: Vec<PathBuf> = std::fs::read_dir(&d)
         .unwrap()
@@ -296,17 +296,14 @@ fn board(dir: &Path, run: &str) -> Vec<(String, i64, f32)> {
     assert_eq!(files.len(), 1, "{files:?}");
     let ev = metarl_lab::tensorboard::read_events(&files[0]).unwrap();
     assert_eq!(ev.file_version.as_deref(), Some("brain.Event:2"));
-    ev.scalars
-        .into_iter()
-        .map(|s| (s.tag, s.step, s.value))
-        .collect()
+    ev
 }
 
-fn tagged(board: &[(String, i64, f32)], tag: &str) -> Vec<(i64, f32)> {
-    board
+/// Every scalar but its wall time.
+fn values(ev: &metarl_lab::tensorboard::EventFile) -> Vec<(String, i64, f32)> {
+    ev.scalars
         .iter()
-        .filter(|(t, ..)| t == tag)
-        .map(|(_, s, v)| (*s, *v))
+        .map(|s| (s.tag.clone(), s.step, s.value))
         .collect()
 }
 
@@ -330,18 +327,18 @@ fn tensorboard_runs_follow_the_curves_through_kills_and_resumes() {
                 .map(|p| (p.env_steps as i64, f(p) as f32))
                 .collect()
         };
-        assert_eq!(tagged(&b, "eval/return"), at(|p| p.eval_return), "{run}");
+        assert_eq!(b.series("eval/return"), at(|p| p.eval_return), "{run}");
         assert_eq!(
-            tagged(&b, "eval/return_task0"),
+            b.series("eval/return_task0"),
             at(|p| p.per_task[0]),
             "{run}"
         );
         // No training episode has finished at the first point: that NaN is left out.
-        let train = tagged(&b, "train/episode_return");
+        let train = b.series("train/episode_return");
         assert_eq!(train, at(|p| p.train_return), "{run}");
         assert!(train.len() < job.points.len(), "{run}");
         // Only the adapted curve has adaptation figures, one per evaluation.
-        let lambda = tagged(&b, "adapt/lambda");
+        let lambda = b.series("adapt/lambda");
         if job.method == "mql" {
             let want: Vec<(i64, f32)> = job
                 .points
@@ -353,7 +350,7 @@ fn tensorboard_runs_follow_the_curves_through_kills_and_resumes() {
             // Before training there is no meta-training data to weigh: no ESS (NaN) then.
             let ess = job.adaptation.iter().filter(|a| a.ess.is_finite()).count();
             assert!(ess + 1 >= job.points.len(), "{:?}", job.adaptation);
-            assert_eq!(tagged(&b, "adapt/ess").len(), ess);
+            assert_eq!(b.series("adapt/ess").len(), ess);
         } else {
             assert!(lambda.is_empty(), "{run}");
         }
@@ -367,7 +364,8 @@ fn tensorboard_runs_follow_the_curves_through_kills_and_resumes() {
     o.stop_after = Some(900);
     study_morphology::run_with(&c, &split, &nav, &o).unwrap_err();
     for run in runs {
-        let steps: Vec<i64> = tagged(&board(&cut, run), "eval/return")
+        let steps: Vec<i64> = board(&cut, run)
+            .series("eval/return")
             .iter()
             .map(|p| p.0)
             .collect();
@@ -381,7 +379,11 @@ fn tensorboard_runs_follow_the_curves_through_kills_and_resumes() {
     o.stop_after = None;
     study_morphology::run_with(&c, &split, &nav, &o).unwrap();
     for run in runs {
-        assert_eq!(board(&cut, run), board(&full, run), "{run}");
+        assert_eq!(
+            values(&board(&cut, run)),
+            values(&board(&full, run)),
+            "{run}"
+        );
     }
     // A finished study without boards (from a version before them) gets them on resume.
     std::fs::remove_dir_all(full.join("tb")).unwrap();
@@ -389,7 +391,11 @@ fn tensorboard_runs_follow_the_curves_through_kills_and_resumes() {
     o.resume = true;
     study_morphology::run_with(&c, &split, &nav, &o).unwrap();
     for run in runs {
-        assert_eq!(board(&full, run), board(&cut, run), "{run}");
+        assert_eq!(
+            values(&board(&full, run)),
+            values(&board(&cut, run)),
+            "{run}"
+        );
     }
     std::fs::remove_dir_all(&full).unwrap();
     std::fs::remove_dir_all(&cut).unwrap();
