@@ -47,6 +47,7 @@ __all__ = [
     "load_cell",
     "make",
     "make_vec",
+    "study_status",
     "train",
 ]
 
@@ -299,3 +300,13 @@ def load_cell(study_dir: str | os.PathLike, cell: str, task: int = 0) -> CellPol
     ``task`` (zero-shot: 0 is the held-out body)."""
     handle = _core.load_cell(os.fspath(study_dir), str(cell), int(task))
     return CellPolicy(handle, Path(study_dir), str(cell))
+
+
+def study_status(study_dir: str | os.PathLike) -> list[dict[str, Any]]:
+    """Where every (method, seed) cell of the morphology study in ``study_dir`` stands, as
+    ``metarl study morphology --status`` prints it: one dict per cell with ``cell``,
+    ``state`` (``done``, ``running`` or ``not started``), ``env_steps``, ``total_steps``,
+    ``eval_return``, ``adapted_return`` (MQL cells), ``wall_seconds`` and ``eta_seconds``
+    (``None`` where there is none). Reads only headers, so it is quick and safe while the study
+    runs; the live curves are in ``study_dir/tb`` (TensorBoard)."""
+    return json.loads(_core.study_status(os.fspath(study_dir)))

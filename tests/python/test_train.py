@@ -84,6 +84,15 @@ def test_morphology_study_tiny_on_the_cheetah(tmp_path):
     assert r.summary["experiment"] == "zeroshot" and r.summary["seeds"] == [1]
     assert [m["method"] for m in r.summary["results"]] == ["mtppo"]
     assert (r.run_dir / "return_vs_steps.png").is_file()
+    # The finished cell as --status shows it: its last evaluation, nothing left to run.
+    (cell,) = metarl.study_status(r.run_dir)
+    last = r.summary["jobs"][0]["points"][-1]
+    assert cell["cell"] == "mtppo-seed1" and cell["state"] == "done"
+    assert cell["env_steps"] == last["env_steps"] and cell["eval_return"] == last["eval_return"]
+    assert cell["adapted_return"] is None and cell["eta_seconds"] is None
+    assert (r.run_dir / "tb" / "mtppo-seed1").is_dir()
+    with pytest.raises(ValueError, match="not a run folder"):
+        metarl.study_status(tmp_path / "nothing")
 
 
 def test_morphology_study_needs_a_body_and_an_experiment(tmp_path):

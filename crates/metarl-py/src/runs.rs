@@ -594,6 +594,14 @@ impl PyCellPolicy {
     }
 }
 
+/// Where every cell of the morphology study in `study_dir` stands (`metarl study morphology
+/// --status`), as JSON: a list of `CellStatus` objects. Safe while the study runs.
+#[pyfunction]
+pub fn study_status(py: Python<'_>, study_dir: PathBuf) -> PyResult<String> {
+    let cells = py.detach(|| study_morphology::status(&study_dir)).py()?;
+    json(&cells).py()
+}
+
 /// Loads the policy of cell `cell` (`mql-seed1`, ...) of the morphology study in `study_dir`
 /// (a finished cell's, or a running cell's last checkpoint) for the study's evaluation task
 /// `task`.
