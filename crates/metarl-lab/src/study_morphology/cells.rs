@@ -1,0 +1,861 @@
+//! The (method, seed) cells: running one (MT-PPO or MQL) with its checkpoints, its finished
+//! curves and its TensorBoard runs, and reading where each cell stands (`--status`).
+
+use super::policy::POLICY_SUFFIX;
+use super::{
+    CELLS, EvalPoint, JobCurve, MakeEnv, MorphologyConfig, StudyOptions, TaskSplit, families,
+    load_config, mean,
+};
+use crate::run::RunDir;
+use crate::tensorboard::EventWriter;
+use metarl_algos::mtppo::MtPpo;
+use metarl_algos::ppo::Ppo;
+use metarl_core::vec_env::VecEnvSnapshot;
+use metarl_core::{Env, Error, Result, derive_seed};
+use metarl_meta::mql::{AdaptStats, Mql};
+use metarl_nn::Checkpoint;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Where and how often the cells of a study checkpoint.
+pub(super) struct Cells {
+    dir: PathBuf,
+    every: usize,
+    stop_after: Option<u64>,
+    /// The study's config as TOML, stored with every checkpoint and compared on load.
+    config: String,
+    /// Root of the curves' TensorBoard runs (`tb/`).
+    board: PathBuf,
+}
+
+/// One cell's checkpoint file and progress.
+struct Cell<'a> {
+    cells: &'a Cells,
+    checkpoint: PathBuf,
+    /// Where the finished cell keeps its trained policy ([`load_cell_policy`]).
+    policy: PathBuf,
+}
+
+impl Cells {
+    /// The cells of the study in `run` (their folder created).
+    pub(super) fn open(
+        run: &RunDir,
+        config: &MorphologyConfig,
+        opts: &StudyOptions,
+    ) -> Result<Cells> {
+        let cells = Cells {
+            dir: run.file(CELLS),
+            every: opts.checkpoint_every,
+            stop_after: opts.stop_after,
+            config: crate::config::to_toml_string(config)?,
+            board: run.file(BOARD),
+        };
+        std::fs::create_dir_all(&cells.dir).map_err(|e| Error::io(&cells.dir, e))?;
+        Ok(cells)
+    }
+
+    /// Root of the curves' TensorBoard runs.
+    pub(super) fn board_root(&self) -> &Path {
+        &self.board
+    }
+
+    /// A cell's file stem (and its curves' TensorBoard run names): `<family>-seed<seed>`.
+    pub(super) fn stem(family: &str, seed: u64) -> String {
+        format!("{family}-seed{seed}")
+    }
+
+    /// Runs (or continues, or skips when finished) cell (`family`, `seed`).
+    pub(super) fn run(
+        &self,
+        config: &MorphologyConfig,
+        split: &TaskSplit,
+        make: &MakeEnv<'_>,
+        family: &str,
+        seed: u64,
+    ) -> Result<Vec<JobCurve>> {
+        let stem = Self::stem(family, seed);
+        let done = self.dir.join(format!("{stem}.json"));
+        if done.is_file() {
+            let text = std::fs::read_to_string(&done).map_err(|e| Error::io(&done, e))?;
+            let saved: Vec<SavedCurve> =
+                serde_json::from_str(&text).map_err(|e| Error::Corrupt {
+                    path: done.clone(),
+                    what: format!("not a finished cell: {e}"),
+                })?;
+            let curves: Vec<JobCurve> = saved.iter().map(SavedCurve::restore).collect();
+            // Cells finished by a version without boards get theirs now.
+            for c in &curves {
+                let run = Self::stem(&c.method, c.seed);
+                if !self.board.join(&run).is_dir() {
+                    Board::start(&self.board, &run, &c.points, &c.adaptation)?;
+                }
+            }
+            return Ok(curves);
+        }
+        let cell = Cell {
+            cells: self,
+            checkpoint: self.dir.join(format!("{stem}.safetensors")),
+            policy: self.dir.join(format!("{stem}{POLICY_SUFFIX}")),
+        };
+        let curves = match family {
+            "mtppo" => vec![run_mtppo(config, split, make, seed, Some(&cell))?],
+            "mql" => run_mql(config, split, make, seed, Some(&cell))?,
+            other => return Err(Error::invalid("job", other, "mtppo, mql")),
+        };
+        let saved: Vec<SavedCurve> = curves.iter().map(SavedCurve::of).collect();
+        let text =
+            serde_json::to_string(&saved).map_err(|e| Error::Other(format!("cell {stem}: {e}")))?;
+        metarl_core::io::write_atomic_str(&done, &text)?;
+        // The finished curves replace the checkpoint (replay buffers make it large).
+        if cell.checkpoint.exists() {
+            std::fs::remove_file(&cell.checkpoint).map_err(|e| Error::io(&cell.checkpoint, e))?;
+        }
+        Ok(curves)
+    }
+}
+
+impl Cell<'_> {
+    /// The cell's last checkpoint, if it has one (written with this study's config).
+    fn load(&self) -> Result<Option<Checkpoint>> {
+        if !self.checkpoint.is_file() {
+            return Ok(None);
+        }
+        let ck = Checkpoint::load(&self.checkpoint)?;
+        crate::run::warn_if_other_kernels(&ck);
+        if ck.require_meta("config")? != self.cells.config {
+            return Err(Error::Usage(format!(
+                "{} was written by a study with another configuration",
+                self.checkpoint.display()
+            )));
+        }
+        Ok(Some(ck))
+    }
+
+    /// Whether to checkpoint once `points` evaluations (counting the one before training)
+    /// are done; the caller skips the last one (a finished cell writes its curves instead).
+    fn due(&self, points: usize) -> bool {
+        points % self.cells.every == 0
+    }
+
+    fn save(&self, mut ck: Checkpoint) -> Result<()> {
+        ck.set_meta("config", self.cells.config.clone());
+        ck.save(&self.checkpoint)
+    }
+
+    /// Keeps the trained policy of the finished cell (written before the curves that mark
+    /// the cell finished, so a finished cell always has it).
+    fn save_policy(&self, mut ck: Checkpoint) -> Result<()> {
+        ck.set_meta("config", self.cells.config.clone());
+        ck.save(&self.policy)
+    }
+
+    /// The step at which this cell stops as if killed, if before `target`.
+    fn stop_before(&self, target: u64) -> Option<u64> {
+        self.cells.stop_after.filter(|&s| s < target)
+    }
+}
+
+/// Subfolder of a run folder with one TensorBoard run per curve (`tb/<method>-seed<seed>`).
+pub const BOARD: &str = "tb";
+
+/// The TensorBoard run of one curve. It is rebuilt from the curve's points whenever its cell
+/// starts, fresh or resumed: an event file cannot be cut back to a checkpoint, and a cell
+/// killed after an evaluation it had not checkpointed would otherwise show that evaluation
+/// twice. (The rebuilt points carry the wall time of the rebuild; steps and values are the
+/// curve's.)
+struct Board {
+    events: EventWriter,
+    /// Adaptations per evaluation point (one per evaluation task; 0 without adaptation).
+    adaptations: usize,
+}
+
+impl Board {
+    /// Replaces `root/run`'s event files by one holding `points` (and their `adaptation`,
+    /// evaluation-task-major within a point).
+    fn start(
+        root: &Path,
+        run: &str,
+        points: &[EvalPoint],
+        adaptation: &[AdaptStats],
+    ) -> Result<Board> {
+        let mut board = Board {
+            events: EventWriter::replace(&root.join(run))?,
+            adaptations: adaptation.len().checked_div(points.len()).unwrap_or(0),
+        };
+        let n = board.adaptations;
+        for (i, p) in points.iter().enumerate() {
+            let a = adaptation.get(i * n..(i + 1) * n).unwrap_or_default();
+            board.write(p, a)?;
+        }
+        board.events.flush()?;
+        Ok(board)
+    }
+
+    /// Adds the curve's newest point: the last of `points`, with the adaptations of it at the
+    /// end of `adaptation`.
+    fn push(&mut self, points: &[EvalPoint], adaptation: &[AdaptStats]) -> Result<()> {
+        let Some(p) = points.last() else {
+            return Ok(());
+        };
+        let n = self.adaptations.min(adaptation.len());
+        self.write(p, &adaptation[adaptation.len() - n..])?;
+        // Flushed per point, so TensorBoard shows a running study's evaluations as they come.
+        self.events.flush()
+    }
+
+    fn write(&mut self, p: &EvalPoint, adaptation: &[AdaptStats]) -> Result<()> {
+        let step = p.env_steps as i64;
+        let mut scalar = |tag: &str, v: f64| -> Result<()> {
+            // NaN marks "none" (no training episode finished yet, no propensity model).
+            if v.is_finite() {
+                self.events.add_scalar(tag, step, v as f32)?;
+            }
+            Ok(())
+        };
+        scalar("eval/return", p.eval_return)?;
+        for (k, v) in p.per_task.iter().enumerate() {
+            scalar(&format!("eval/return_task{k}"), *v)?;
+        }
+        scalar("train/episode_return", p.train_return)?;
+        if !adaptation.is_empty() {
+            let avg =
+                |f: fn(&AdaptStats) -> f64| mean(&adaptation.iter().map(f).collect::<Vec<_>>());
+            scalar("adapt/ess", avg(|a| a.ess))?;
+            scalar("adapt/lambda", avg(|a| a.lambda))?;
+            scalar("adapt/propensity_accuracy", avg(|a| a.propensity_accuracy))?;
+        }
+        Ok(())
+    }
+}
+
+impl Cell<'_> {
+    /// The board of this cell's curve `method`, rebuilt from its points so far.
+    fn board(
+        &self,
+        method: &str,
+        seed: u64,
+        points: &[EvalPoint],
+        adaptation: &[AdaptStats],
+    ) -> Result<Board> {
+        Board::start(
+            &self.cells.board,
+            &Cells::stem(method, seed),
+            points,
+            adaptation,
+        )
+    }
+}
+
+fn stopped(steps: u64) -> Error {
+    Error::Other(format!(
+        "stopped after {steps} training env steps as asked (stop_after); continue with --resume"
+    ))
+}
+
+fn bits(xs: &[f64]) -> Vec<u64> {
+    xs.iter().map(|x| x.to_bits()).collect()
+}
+
+fn from_bits(xs: &[u64]) -> Vec<f64> {
+    xs.iter().map(|&b| f64::from_bits(b)).collect()
+}
+
+/// An [`EvalPoint`] with its floats as bit patterns (JSON has no NaN; resumes are exact).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+struct SavedPoint {
+    env_steps: u64,
+    eval_return: u64,
+    per_task: Vec<u64>,
+    train_return: u64,
+}
+
+impl SavedPoint {
+    fn of(p: &EvalPoint) -> Self {
+        SavedPoint {
+            env_steps: p.env_steps,
+            eval_return: p.eval_return.to_bits(),
+            per_task: bits(&p.per_task),
+            train_return: p.train_return.to_bits(),
+        }
+    }
+
+    fn restore(&self) -> EvalPoint {
+        EvalPoint {
+            env_steps: self.env_steps,
+            eval_return: f64::from_bits(self.eval_return),
+            per_task: from_bits(&self.per_task),
+            train_return: f64::from_bits(self.train_return),
+        }
+    }
+}
+
+/// [`AdaptStats`] with its floats as bit patterns.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+struct SavedAdapt {
+    new_task_steps: usize,
+    ess: u64,
+    lambda: u64,
+    propensity_accuracy: u64,
+    mean_weight_per_task: Vec<u64>,
+    updates: (usize, usize),
+}
+
+impl SavedAdapt {
+    fn of(a: &AdaptStats) -> Self {
+        SavedAdapt {
+            new_task_steps: a.new_task_steps,
+            ess: a.ess.to_bits(),
+            lambda: a.lambda.to_bits(),
+            propensity_accuracy: a.propensity_accuracy.to_bits(),
+            mean_weight_per_task: bits(&a.mean_weight_per_task),
+            updates: a.updates,
+        }
+    }
+
+    fn restore(&self) -> AdaptStats {
+        AdaptStats {
+            new_task_steps: self.new_task_steps,
+            ess: f64::from_bits(self.ess),
+            lambda: f64::from_bits(self.lambda),
+            propensity_accuracy: f64::from_bits(self.propensity_accuracy),
+            mean_weight_per_task: from_bits(&self.mean_weight_per_task),
+            updates: self.updates,
+        }
+    }
+}
+
+/// A finished [`JobCurve`] (`cells/<cell>.json`).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+struct SavedCurve {
+    method: String,
+    seed: u64,
+    points: Vec<SavedPoint>,
+    gradient_steps: u64,
+    wall_seconds: u64,
+    adaptation: Vec<SavedAdapt>,
+}
+
+impl SavedCurve {
+    fn of(c: &JobCurve) -> Self {
+        SavedCurve {
+            method: c.method.clone(),
+            seed: c.seed,
+            points: c.points.iter().map(SavedPoint::of).collect(),
+            gradient_steps: c.gradient_steps,
+            wall_seconds: c.wall_seconds.to_bits(),
+            adaptation: c.adaptation.iter().map(SavedAdapt::of).collect(),
+        }
+    }
+
+    fn restore(&self) -> JobCurve {
+        JobCurve {
+            method: self.method.clone(),
+            seed: self.seed,
+            points: self.points.iter().map(SavedPoint::restore).collect(),
+            gradient_steps: self.gradient_steps,
+            wall_seconds: f64::from_bits(self.wall_seconds),
+            adaptation: self.adaptation.iter().map(SavedAdapt::restore).collect(),
+        }
+    }
+}
+
+/// The environments' saved states (metadata `envs` of a cell checkpoint).
+fn save_envs(envs: &[Box<dyn Env>]) -> Result<Vec<Vec<u8>>> {
+    envs.iter().map(|e| e.save_state()).collect()
+}
+
+fn load_envs(envs: &mut [Box<dyn Env>], states: &[Vec<u8>], ck: &Checkpoint) -> Result<()> {
+    if states.len() != envs.len() {
+        return Err(Error::Corrupt {
+            path: ck.source().to_path_buf(),
+            what: format!(
+                "{} environment states for {} environments",
+                states.len(),
+                envs.len()
+            ),
+        });
+    }
+    for (e, s) in envs.iter_mut().zip(states) {
+        e.load_state(s)?;
+    }
+    Ok(())
+}
+
+/// Progress of an MQL cell besides the learner (metadata `progress`).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+struct MqlProgress {
+    plain: Vec<SavedPoint>,
+    adapted: Vec<SavedPoint>,
+    adaptation: Vec<SavedAdapt>,
+    next_eval: u64,
+    wall_seconds: u64,
+}
+
+/// Progress of an MT-PPO cell besides the learner and its batch (metadata `progress`).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+struct PpoProgress {
+    points: Vec<SavedPoint>,
+    iteration: u64,
+    done: u64,
+    next_eval: u64,
+    gradient_steps: u64,
+    wall_seconds: u64,
+}
+
+fn run_mql(
+    config: &MorphologyConfig,
+    split: &TaskSplit,
+    make: &MakeEnv<'_>,
+    seed: u64,
+    cell: Option<&Cell<'_>>,
+) -> Result<Vec<JobCurve>> {
+    let started = Instant::now();
+    let env0 = make(&split.train[0])?;
+    let mut envs: Vec<Box<dyn Env>> = split.train.iter().map(make).collect::<Result<_>>()?;
+    let want = |m: &str| config.methods.iter().any(|x| x == m);
+    // On seen tasks (multitask) MQL is the meta-trained policy itself; adaptation is for a
+    // new task.
+    let adapt = want("mql") && config.zero_shot();
+    let (episodes, max_steps) = (config.eval_episodes, config.max_episode_steps);
+    let ck = match cell {
+        Some(c) => c.load()?,
+        None => None,
+    };
+    let mut plain_points = Vec::new();
+    let mut adapted_points = Vec::new();
+    let mut adapt_stats = Vec::new();
+    let mut next_eval = config.eval_every;
+    let mut wall_before = 0.0;
+    let mut mql = match &ck {
+        None => Mql::new(
+            config.mql.clone(),
+            split.train.len(),
+            env0.observation_space(),
+            env0.action_space(),
+            derive_seed(seed, &[1]),
+        )?,
+        Some(ck) => {
+            let mql = Mql::load(ck, "mql", env0.observation_space(), env0.action_space())?;
+            load_envs(&mut envs, &ck.json::<Vec<Vec<u8>>>("envs")?, ck)?;
+            let p: MqlProgress = ck.json("progress")?;
+            plain_points = p.plain.iter().map(SavedPoint::restore).collect();
+            adapted_points = p.adapted.iter().map(SavedPoint::restore).collect();
+            adapt_stats = p.adaptation.iter().map(SavedAdapt::restore).collect();
+            next_eval = p.next_eval;
+            wall_before = f64::from_bits(p.wall_seconds);
+            mql
+        }
+    };
+    let mut recent = Vec::new();
+    let evaluate = |mql: &mut Mql,
+                    done: u64,
+                    recent: &mut Vec<f64>,
+                    plain_points: &mut Vec<EvalPoint>,
+                    adapted_points: &mut Vec<EvalPoint>,
+                    adapt_stats: &mut Vec<AdaptStats>|
+     -> Result<()> {
+        let point = plain_points.len() as u64;
+        let plain = evaluate_all(split, make, seed, point, |mut env, _, s| {
+            Ok(mql
+                .evaluate(env.as_mut(), episodes, s, max_steps)?
+                .mean_return)
+        })?;
+        let train_return = mean(recent);
+        recent.clear();
+        if adapt {
+            let adapted = evaluate_all(split, make, seed, point, |mut env, _, s| {
+                let (mut nets, st) = mql.adapt(env.as_mut(), derive_seed(s, &[1]))?;
+                adapt_stats.push(st);
+                Ok(mql
+                    .evaluate_adapted(&mut nets, env.as_mut(), episodes, s, max_steps)?
+                    .mean_return)
+            })?;
+            adapted_points.push(EvalPoint {
+                env_steps: done,
+                eval_return: mean(&adapted),
+                per_task: adapted,
+                train_return,
+            });
+        }
+        plain_points.push(EvalPoint {
+            env_steps: done,
+            eval_return: mean(&plain),
+            per_task: plain,
+            train_return,
+        });
+        Ok(())
+    };
+    if ck.is_none() {
+        evaluate(
+            &mut mql,
+            0,
+            &mut recent,
+            &mut plain_points,
+            &mut adapted_points,
+            &mut adapt_stats,
+        )?;
+    }
+    // A board per curve of the cell, with whether it is the adapted one.
+    let mut boards = Vec::new();
+    if let Some(c) = cell {
+        if want("mql") {
+            let b = if adapt {
+                c.board("mql", seed, &adapted_points, &adapt_stats)?
+            } else {
+                c.board("mql", seed, &plain_points, &[])?
+            };
+            boards.push((adapt, b));
+        }
+        if want("td3-context") {
+            boards.push((false, c.board("td3-context", seed, &plain_points, &[])?));
+        }
+    }
+    while mql.counters().global_step < config.total_steps {
+        let target = next_eval.min(config.total_steps);
+        if let Some(s) = cell.and_then(|c| c.stop_before(target)) {
+            mql.train_until(&mut envs, s)?;
+            return Err(stopped(mql.counters().global_step));
+        }
+        mql.train_until(&mut envs, target)?;
+        recent.extend(mql.drain_episodes().into_iter().map(|(_, r)| r));
+        let done = mql.counters().global_step;
+        while next_eval <= done {
+            next_eval += config.eval_every;
+        }
+        evaluate(
+            &mut mql,
+            done,
+            &mut recent,
+            &mut plain_points,
+            &mut adapted_points,
+            &mut adapt_stats,
+        )?;
+        for (adapted, b) in &mut boards {
+            if *adapted {
+                b.push(&adapted_points, &adapt_stats)?;
+            } else {
+                b.push(&plain_points, &[])?;
+            }
+        }
+        if let Some(c) = cell
+            && done < config.total_steps
+            && c.due(plain_points.len())
+        {
+            // Episodes are drained and `recent` is empty right after an evaluation.
+            let mut ck = Checkpoint::new();
+            mql.save(&mut ck, "mql")?;
+            ck.set_json("envs", &save_envs(&envs)?)?;
+            ck.set_json(
+                "progress",
+                &MqlProgress {
+                    plain: plain_points.iter().map(SavedPoint::of).collect(),
+                    adapted: adapted_points.iter().map(SavedPoint::of).collect(),
+                    adaptation: adapt_stats.iter().map(SavedAdapt::of).collect(),
+                    next_eval,
+                    wall_seconds: (wall_before + started.elapsed().as_secs_f64()).to_bits(),
+                },
+            )?;
+            c.save(ck)?;
+        }
+    }
+    if let Some(c) = cell {
+        let mut ck = Checkpoint::new();
+        mql.save_policy(&mut ck, "mql")?;
+        c.save_policy(ck)?;
+    }
+    let gradient_steps = mql.counters().updates;
+    let wall = wall_before + started.elapsed().as_secs_f64();
+    let mut out = Vec::new();
+    if want("mql") {
+        out.push(JobCurve {
+            method: "mql".into(),
+            seed,
+            points: if adapt {
+                adapted_points
+            } else {
+                plain_points.clone()
+            },
+            gradient_steps,
+            wall_seconds: wall,
+            adaptation: adapt_stats.clone(),
+        });
+    }
+    if want("td3-context") {
+        out.push(JobCurve {
+            method: "td3-context".into(),
+            seed,
+            points: plain_points,
+            gradient_steps,
+            wall_seconds: wall,
+            adaptation: Vec::new(),
+        });
+    }
+    Ok(out)
+}
+
+/// Evaluates a policy (`eval(env, id, seed)`) on every evaluation task; task `k` at point `p`
+/// gets the evaluation seed `derive_seed(seed, [9, p, k])` (episodes derive theirs from it).
+fn evaluate_all(
+    split: &TaskSplit,
+    make: &MakeEnv<'_>,
+    seed: u64,
+    point: u64,
+    mut eval: impl FnMut(Box<dyn Env>, Option<usize>, u64) -> Result<f64>,
+) -> Result<Vec<f64>> {
+    split
+        .eval
+        .iter()
+        .zip(&split.eval_ids)
+        .enumerate()
+        .map(|(k, (task, id))| eval(make(task)?, *id, derive_seed(seed, &[9, point, k as u64])))
+        .collect()
+}
+
+fn run_mtppo(
+    config: &MorphologyConfig,
+    split: &TaskSplit,
+    make: &MakeEnv<'_>,
+    seed: u64,
+    cell: Option<&Cell<'_>>,
+) -> Result<JobCurve> {
+    let started = Instant::now();
+    let env0 = make(&split.train[0])?;
+    let mut mt = MtPpo::new(
+        config.mtppo.clone(),
+        split.train.clone(),
+        env0.observation_space(),
+        env0.action_space(),
+        derive_seed(seed, &[0]),
+    )?;
+    let steps = config.mtppo.ppo.num_steps;
+    let per_iter = (mt.num_envs() * steps) as u64;
+    let iterations = (config.total_steps / per_iter).max(1);
+    mt.ppo_mut().anneal_over(iterations);
+    let ept = config.mtppo.envs_per_task;
+    let train = &split.train;
+    let mut vec = mt.make_vec_env(|i| make(&train[i / ept]), 1)?;
+    let episodes = config.eval_episodes;
+    let max_steps = config.max_episode_steps;
+    let eval_at = |mt: &mut MtPpo, point: u64| {
+        evaluate_all(split, make, seed, point, |env, id, s| {
+            Ok(mt.evaluate(env, id, episodes, s, max_steps)?.mean_return)
+        })
+    };
+    let ck = match cell {
+        Some(c) => c.load()?,
+        None => None,
+    };
+    let (mut points, mut start, mut done, mut next_eval, mut gradient_steps, wall_before) =
+        match &ck {
+            None => {
+                let per_task = eval_at(&mut mt, 0)?;
+                let first = EvalPoint {
+                    env_steps: 0,
+                    eval_return: mean(&per_task),
+                    per_task,
+                    train_return: f64::NAN,
+                };
+                (vec![first], 0, 0u64, config.eval_every, 0, 0.0)
+            }
+            Some(ck) => {
+                *mt.ppo_mut() = Ppo::load(ck, "ppo", vec.observation_space(), vec.action_space())?;
+                vec.restore(&ck.json::<VecEnvSnapshot>("vec_env")?)?;
+                let p: PpoProgress = ck.json("progress")?;
+                (
+                    p.points.iter().map(SavedPoint::restore).collect(),
+                    p.iteration,
+                    p.done,
+                    p.next_eval,
+                    p.gradient_steps,
+                    f64::from_bits(p.wall_seconds),
+                )
+            }
+        };
+    let mut board = match cell {
+        Some(c) => Some(c.board("mtppo", seed, &points, &[])?),
+        None => None,
+    };
+    let mut recent = Vec::new();
+    while start < iterations {
+        let it = start;
+        start += 1;
+        if let Some(s) = cell.and_then(|c| c.cells.stop_after)
+            && done >= s
+        {
+            return Err(stopped(done));
+        }
+        let buf = mt.collect(&mut vec, steps)?;
+        recent.extend(buf.episodes.iter().map(|e| e.episode_return));
+        let st = mt.update(&buf)?;
+        gradient_steps += st.minibatches as u64;
+        done += per_iter;
+        if done >= next_eval || it + 1 == iterations {
+            while next_eval <= done {
+                next_eval += config.eval_every;
+            }
+            let per_task = eval_at(&mut mt, points.len() as u64)?;
+            points.push(EvalPoint {
+                env_steps: done,
+                eval_return: mean(&per_task),
+                per_task,
+                train_return: mean(&recent),
+            });
+            recent.clear();
+            if let Some(b) = &mut board {
+                b.push(&points, &[])?;
+            }
+            if let Some(c) = cell
+                && it + 1 < iterations
+                && c.due(points.len())
+            {
+                let mut ck = Checkpoint::new();
+                mt.ppo().save(&mut ck, "ppo")?;
+                ck.set_json("vec_env", &vec.snapshot()?)?;
+                ck.set_json(
+                    "progress",
+                    &PpoProgress {
+                        points: points.iter().map(SavedPoint::of).collect(),
+                        iteration: start,
+                        done,
+                        next_eval,
+                        gradient_steps,
+                        wall_seconds: (wall_before + started.elapsed().as_secs_f64()).to_bits(),
+                    },
+                )?;
+                c.save(ck)?;
+            }
+        }
+    }
+    if let Some(c) = cell {
+        let mut ck = Checkpoint::new();
+        mt.ppo().save(&mut ck, "ppo")?;
+        c.save_policy(ck)?;
+    }
+    Ok(JobCurve {
+        method: "mtppo".into(),
+        seed,
+        points,
+        gradient_steps,
+        wall_seconds: wall_before + started.elapsed().as_secs_f64(),
+        adaptation: Vec::new(),
+    })
+}
+
+/// Where one (family, seed) cell of a study stands (`metarl study morphology --status`).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct CellStatus {
+    /// `mtppo-seed1`, `mql-seed2`, ...: the cell's file stem in `cells/`.
+    pub cell: String,
+    /// `done`, `running` (a checkpoint, the cell unfinished) or `not started`.
+    pub state: String,
+    /// Training env steps of the cell's latest evaluation.
+    pub env_steps: u64,
+    /// The cell's budget (the study's `total_steps`).
+    pub total_steps: u64,
+    /// Mean evaluation return at that point (MQL cells: TD3-context's, unadapted), if any.
+    pub eval_return: Option<f64>,
+    /// MQL cells: the adapted copy's return at that point.
+    pub adapted_return: Option<f64>,
+    /// Wall time spent on the cell so far, over all sittings.
+    pub wall_seconds: f64,
+    /// A running cell's time to finish at the rate it has had so far (its sittings' wall time
+    /// per env step; the steps after its last checkpoint are redone after a kill).
+    pub eta_seconds: Option<f64>,
+}
+
+/// The state of every cell of the study in run folder `dir`, from the finished cells' curves
+/// and the checkpoints' headers (nothing is loaded into a learner, so this is quick even with
+/// replay buffers of hundreds of megabytes, and safe while the study runs).
+pub fn status(dir: &Path) -> Result<Vec<CellStatus>> {
+    let config = load_config(dir)?;
+    let cells = RunDir::open(dir)?.file(CELLS);
+    let last = |points: &[SavedPoint]| {
+        points
+            .last()
+            .map(|p| (p.env_steps, f64::from_bits(p.eval_return)))
+    };
+    let mut out = Vec::new();
+    for family in families(&config) {
+        for &seed in &config.seeds {
+            let stem = Cells::stem(family, seed);
+            let done = cells.join(format!("{stem}.json"));
+            let checkpoint = cells.join(format!("{stem}.safetensors"));
+            let mut st = CellStatus {
+                cell: stem.clone(),
+                state: "not started".into(),
+                env_steps: 0,
+                total_steps: config.total_steps,
+                eval_return: None,
+                adapted_return: None,
+                wall_seconds: 0.0,
+                eta_seconds: None,
+            };
+            if done.is_file() {
+                let text = std::fs::read_to_string(&done).map_err(|e| Error::io(&done, e))?;
+                let curves: Vec<SavedCurve> =
+                    serde_json::from_str(&text).map_err(|e| Error::Corrupt {
+                        path: done.clone(),
+                        what: format!("not a finished cell: {e}"),
+                    })?;
+                st.state = "done".into();
+                for c in &curves {
+                    let (steps, ret) = last(&c.points).unwrap_or((0, f64::NAN));
+                    st.env_steps = st.env_steps.max(steps);
+                    st.wall_seconds = f64::from_bits(c.wall_seconds);
+                    match c.method.as_str() {
+                        "mql" => st.adapted_return = Some(ret),
+                        _ => st.eval_return = Some(ret),
+                    }
+                }
+            } else if checkpoint.is_file() {
+                let meta = Checkpoint::read_metadata(&checkpoint)?;
+                let progress = meta.get("progress").ok_or_else(|| Error::Corrupt {
+                    path: checkpoint.clone(),
+                    what: "no `progress` metadata: not a study cell".into(),
+                })?;
+                let bad = |e: serde_json::Error| Error::Corrupt {
+                    path: checkpoint.clone(),
+                    what: format!("unreadable progress: {e}"),
+                };
+                st.state = "running".into();
+                let (steps, ret, adapted, wall) = if family == "mql" {
+                    let p: MqlProgress = serde_json::from_str(progress).map_err(bad)?;
+                    let (steps, ret) = last(&p.plain).unwrap_or((0, f64::NAN));
+                    let adapted = last(&p.adapted).map(|a| a.1);
+                    (steps, Some(ret), adapted, p.wall_seconds)
+                } else {
+                    let p: PpoProgress = serde_json::from_str(progress).map_err(bad)?;
+                    let (steps, ret) = last(&p.points).unwrap_or((0, f64::NAN));
+                    (steps, Some(ret), None, p.wall_seconds)
+                };
+                st.env_steps = steps;
+                st.eval_return = ret;
+                st.adapted_return = adapted;
+                st.wall_seconds = f64::from_bits(wall);
+                if steps > 0 {
+                    let left = config.total_steps.saturating_sub(steps) as f64;
+                    st.eta_seconds = Some(st.wall_seconds / steps as f64 * left);
+                }
+            }
+            out.push(st);
+        }
+    }
+    Ok(out)
+}
+
+/// Runs one job without checkpoints: `mtppo`, or `mql` (the curves of whichever of MQL and
+/// TD3-context the config asks for, from one training run).
+pub fn run_job(
+    config: &MorphologyConfig,
+    split: &TaskSplit,
+    make: &MakeEnv<'_>,
+    family: &str,
+    seed: u64,
+) -> Result<Vec<JobCurve>> {
+    match family {
+        "mtppo" => Ok(vec![run_mtppo(config, split, make, seed, None)?]),
+        "mql" => run_mql(config, split, make, seed, None),
+        other => Err(Error::invalid("job", other, "mtppo, mql")),
+    }
+}
