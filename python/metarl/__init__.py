@@ -7,9 +7,11 @@
 - ``metarl.make_vec("reach", num_envs=8)``: a ``gymnasium.vector.VectorEnv`` stepping all
   copies in Rust without the GIL (also ``gymnasium.make_vec("metarl/Reach-v0", 8)``).
 - ``metarl.train(config)``: every learner and study of the CLI, from a dict or a TOML file;
-  returns a :class:`RunResult` whose run folder loads back with :func:`metarl.load`.
+  returns a :class:`RunResult` whose run folder loads back with :func:`metarl.load`;
+  ``metarl.resume(run_dir)`` continues an interrupted one.
 - ``metarl.load_cell(study_dir, "mql-seed1")``: the trained policy of a cell of a morphology
-  study, to play on the study's leg-scaled body (``make_env()``) by hand.
+  study, to play on the study's leg-scaled body (``make_env()``) by hand;
+  ``metarl.study_status(study_dir)`` says where each cell stands.
 - ``metarl.meta``: meta-training with the inner loops on a Ray cluster
   (``executor = "ray"``), ``resume`` of an interrupted run, and ``run_job`` for Ray workers.
 
@@ -47,6 +49,7 @@ __all__ = [
     "load_cell",
     "make",
     "make_vec",
+    "resume",
     "study_status",
     "train",
 ]
@@ -310,3 +313,27 @@ def study_status(study_dir: str | os.PathLike) -> list[dict[str, Any]]:
     (``None`` where there is none). Reads only headers, so it is quick and safe while the study
     runs; the live curves are in ``study_dir/tb`` (TensorBoard)."""
     return json.loads(_core.study_status(os.fspath(study_dir)))
+
+
+def resume(
+    run_dir: str | os.PathLike,
+    *,
+    threads: int | None = None,
+    quiet: bool = True,
+    **meta_options: Any,
+) -> RunResult:
+    """Continues an interrupted run from its checkpoints with its saved config, as the CLI's
+    ``--resume RUN_DIR`` does: a learner run (``metarl train``), a morphology study (finished
+    cells kept, the others from their last checkpoint) or a meta-training run (then
+    ``meta_options`` go to :func:`metarl.meta.resume`: ``executor``, ``ray_address``, ...).
+    Only how it runs may change (``threads``, ``quiet``); the result is bit for bit the one
+    an uninterrupted run gives. A folder that holds no such run raises ``ValueError``."""
+    rd = os.fspath(run_dir)
+    if _core.run_kind(rd) == "meta-train":
+        from . import meta
+
+        return meta.resume(rd, threads=threads, quiet=quiet, **meta_options)
+    if meta_options:
+        raise TypeError(f"resume: {sorted(meta_options)} apply to meta-training runs only")
+    kind, summary, out = _core.resume(rd, threads=threads, quiet=quiet)
+    return result(kind, summary, out)

@@ -134,6 +134,12 @@ def test_a_local_run_resumes_on_either_driver_and_bad_folders_are_named(local_th
     assert meta.main(["--resume", str(d), "--executor", "local", "--threads", "1", "-q"]) == 0
     s = json.loads((d / "summary.json").read_text())
     assert s["complete"] and s["theta_fingerprint"] == local_theta.summary["theta_fingerprint"]
+    # metarl.resume knows a meta-training run and hands it to metarl.meta.resume.
+    d2 = tmp_path / "local-2"
+    meta.train(cfg, runs=tmp_path, out=d2, stop_after=1)
+    r = metarl.resume(d2, executor="local")
+    assert r.kind == "meta-train" and r.summary["complete"]
+    assert r.summary["theta_fingerprint"] == local_theta.summary["theta_fingerprint"]
     with pytest.raises(ValueError, match="no such run folder"):
         meta.resume(tmp_path / "missing")
     assert meta.main(["--resume", str(d), "--seed", "3"]) == 2

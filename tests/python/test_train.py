@@ -1,5 +1,7 @@
 """metarl.train from Python for the CLI's learners and studies, and loading runs back."""
 
+import json
+
 import numpy as np
 import pytest
 
@@ -179,3 +181,33 @@ def test_a_finished_morphology_cell_plays_its_last_evaluation_from_python(tmp_pa
     assert total == job["points"][-1]["per_task"][0]
     with pytest.raises(ValueError, match="mql-seed1"):
         metarl.load_cell(r.run_dir, "mql-seed7")
+
+
+def test_resume_continues_a_learner_run_and_a_morphology_study_bit_for_bit(tmp_path):
+    # A learner run stopped after 2 of its 4 iterations, then resumed from Python.
+    full = metarl.train(SMALL_PPO, runs=tmp_path, out=tmp_path / "ppo-full")
+    kind, s, d = metarl._core.train(SMALL_PPO, runs=str(tmp_path), out=str(tmp_path / "ppo-cut"),
+                                    stop_after=2)
+    assert kind == "train" and not json.loads(s)["complete"]
+    r = metarl.resume(d)
+    assert r.kind == "train" and r.summary["complete"]
+    assert r.summary["params_fingerprint"] == full.summary["params_fingerprint"]
+    assert r.summary["global_step"] == full.summary["global_step"]
+    # A morphology study killed mid-cell (its cells checkpoint at 384 of 768 steps).
+    cfg = {"study": "morphology", "env": "half-cheetah", "experiment": "zeroshot",
+           "preset": "tiny", "seeds": [1], "threads": 1}
+    whole = metarl.train(cfg, runs=tmp_path, out=tmp_path / "morph-full")
+    cut = tmp_path / "morph-cut"
+    with pytest.raises(RuntimeError, match="--resume"):
+        metarl._core.train(cfg, runs=str(tmp_path), out=str(cut), stop_after=500)
+    assert {c["state"] for c in metarl.study_status(cut)} == {"running"}
+    r = metarl.resume(cut, threads=2)
+    assert r.kind == "morphology" and r.run_dir == cut
+    for f in ["metrics.csv", "curve.csv", "return_vs_steps.png", "config.toml"]:
+        assert (cut / f).read_bytes() == (whole.run_dir / f).read_bytes(), f
+    assert {c["state"] for c in metarl.study_status(cut)} == {"done"}
+    # What does not resume is named.
+    with pytest.raises(ValueError, match="not a run folder"):
+        metarl.resume(tmp_path / "nothing")
+    with pytest.raises(TypeError, match="meta-training runs only"):
+        metarl.resume(cut, executor="ray")

@@ -11,6 +11,7 @@ use crate::jobs::PyExecutor;
 use metarl_algos::ppo::ActionBatch;
 use metarl_core::{Error, Result};
 use metarl_lab::config::Layer;
+use metarl_lab::run::RunDir;
 use metarl_lab::train::RunPolicy;
 use metarl_lab::{
     gridworld, meta_train, study_grasp, study_morphology, study_reach, train as lab_train,
@@ -242,15 +243,16 @@ fn dispatch(
             // `threads` how it runs; every other key is a morphology config key.
             let threads = take_threads(&mut layers)?;
             let cfg = study_morphology::resolve_config(&layers, None, None, None)?;
-            let s = study_morphology::run(
-                &cfg,
-                &study_morphology::StudyOptions::new(
+            let opts = study_morphology::StudyOptions {
+                stop_after: at.stop_after,
+                ..study_morphology::StudyOptions::new(
                     at.runs.clone(),
                     at.out.clone(),
                     threads,
                     at.quiet,
-                ),
-            )?;
+                )
+            };
+            let s = study_morphology::run(&cfg, &opts)?;
             Ok(("morphology".into(), json(&s)?, s.run_dir.clone()))
         }
         Some("meta-train") => {
@@ -287,7 +289,9 @@ fn dispatch(
 
 /// Runs a learner or a study from a config dict or TOML path; returns `(kind, summary JSON,
 /// run folder)`. `executor` (a callable `list[bytes] -> list[bytes]`) runs meta-training's
-/// inner loops instead of local threads. The GIL is released while Rust works.
+/// inner loops instead of local threads. `stop_after` stops as if interrupted, for tests of
+/// resuming: after that many iterations (learner runs, meta-training) or training env steps
+/// per cell (morphology). The GIL is released while Rust works.
 #[pyfunction]
 #[pyo3(signature = (config, runs="runs".into(), out=None, quiet=true, set=Vec::new(), executor=None, executor_name="python".to_string(), stop_after=None))]
 #[allow(clippy::too_many_arguments)]
@@ -592,6 +596,84 @@ impl PyCellPolicy {
     fn max_episode_steps(&self) -> usize {
         self.max_episode_steps
     }
+}
+
+/// What kind of resumable run `run_dir` holds, from its `config.toml`: `"morphology"` (a
+/// morphology study), `"meta-train"` or `"train"` (a learner run).
+fn kind_of(run_dir: &Path) -> Result<&'static str> {
+    RunDir::open(run_dir)?;
+    if study_morphology::load_config(run_dir).is_ok() {
+        return Ok("morphology");
+    }
+    if meta_train::load_config(run_dir).is_ok() {
+        return Ok("meta-train");
+    }
+    match lab_train::load_config(run_dir) {
+        Ok(_) => Ok("train"),
+        Err(e) => Err(Error::Usage(format!(
+            "{}: not a run that resumes (learner runs, morphology studies and meta-training              runs do): {e}",
+            run_dir.display()
+        ))),
+    }
+}
+
+/// The kind of resumable run in `run_dir` (`"train"`, `"morphology"` or `"meta-train"`).
+#[pyfunction]
+pub fn run_kind(run_dir: PathBuf) -> PyResult<&'static str> {
+    kind_of(&run_dir).py()
+}
+
+/// Continues the interrupted learner run (`metarl train --resume`) or morphology study
+/// (`metarl study morphology --resume`) in `run_dir` from its checkpoints, with its saved
+/// config; only how it runs may change (`threads`, `quiet`). Returns `(kind, summary JSON,
+/// run folder)` as [`train`] does. `stop_after` stops again as if interrupted (tests).
+#[pyfunction]
+#[pyo3(signature = (run_dir, threads=None, quiet=true, stop_after=None))]
+pub fn resume(
+    py: Python<'_>,
+    run_dir: PathBuf,
+    threads: Option<usize>,
+    quiet: bool,
+    stop_after: Option<u64>,
+) -> PyResult<(String, String, PathBuf)> {
+    py.detach(|| -> Result<(String, String, PathBuf)> {
+        let dir: &Path = &run_dir;
+        match kind_of(dir)? {
+            "morphology" => {
+                let cfg = study_morphology::load_config(dir)?;
+                let threads = threads
+                    .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+                let root = dir.parent().unwrap_or(dir).to_path_buf();
+                let opts = study_morphology::StudyOptions {
+                    resume: true,
+                    stop_after,
+                    ..study_morphology::StudyOptions::new(
+                        root,
+                        Some(dir.to_path_buf()),
+                        threads,
+                        quiet,
+                    )
+                };
+                let s = study_morphology::run(&cfg, &opts)?;
+                Ok(("morphology".into(), json(&s)?, s.run_dir.clone()))
+            }
+            "train" => {
+                let opts = lab_train::TrainOptions {
+                    runs_root: dir.parent().unwrap_or(dir).to_path_buf(),
+                    out: None,
+                    quiet,
+                    stop_after,
+                };
+                let s = lab_train::resume(dir, threads, &opts)?;
+                Ok(("train".into(), json(&s)?, s.run_dir))
+            }
+            _ => Err(Error::Usage(format!(
+                "{} is a meta-training run: continue it with metarl.meta.resume",
+                dir.display()
+            ))),
+        }
+    })
+    .py()
 }
 
 /// Where every cell of the morphology study in `study_dir` stands (`metarl study morphology
