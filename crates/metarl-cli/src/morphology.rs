@@ -128,6 +128,10 @@ pub fn run(a: MorphologyArgs) -> Result<()> {
             Format::Json => print_json(&cells),
             Format::Text => {
                 print_status(&cells);
+                let board = dir.join(study_morphology::BOARD);
+                if board.is_dir() {
+                    println!("curves: tensorboard --logdir {}", board.display());
+                }
                 Ok(())
             }
         };

@@ -302,6 +302,22 @@ fn study_status_lists_every_cell() {
         assert_eq!(c["state"], "done", "{c}");
         assert!(c["eval_return"].is_f64(), "{c}");
     }
+    // As text: the table, and where the live curves are.
+    let o = metarl(
+        &["study", "morphology", "--status", out.to_str().unwrap()],
+        &dir,
+    );
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success() && text.starts_with("cell "), "{text}");
+    assert!(
+        text.contains("mql-seed1") && text.contains("done"),
+        "{text}"
+    );
+    let board = out.join("tb");
+    assert!(
+        text.contains(&format!("tensorboard --logdir {}", board.display())),
+        "{text}"
+    );
     // It only reads: run flags with it are refused.
     let o = metarl(
         &[
