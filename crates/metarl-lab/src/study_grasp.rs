@@ -21,8 +21,8 @@
 //! meta-iteration), `metrics.csv` (one row per method, target, seed and PPO iteration),
 //! `curve.csv` (the aggregated curves), `success_vs_iteration.png`, `summary.json`
 //! ([`GraspSummary`]), `report.md` and `tb/<method>-seed<seed>/` (TensorBoard: fine-tuning
-//! success per PPO iteration, pre-training per meta-iteration). Every file but the wall times is independent of the
-//! thread count.
+//! success per PPO iteration, pre-training per meta-iteration). Every file but the wall times
+//! (and the event files' wall-clock stamps) is independent of the thread count.
 
 use crate::finetune::{self, Aggregate, REPORT_SEEDS, SUCCESS_THRESHOLD, fmt_iter};
 use crate::plot::{LineChart, Series};
