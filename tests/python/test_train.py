@@ -209,5 +209,9 @@ def test_resume_continues_a_learner_run_and_a_morphology_study_bit_for_bit(tmp_p
     # What does not resume is named.
     with pytest.raises(ValueError, match="not a run folder"):
         metarl.resume(tmp_path / "nothing")
+    grid = metarl.train({"study": "gridworld", "scenario": "cliff", "episodes": 20}, runs=tmp_path,
+                        out=tmp_path / "grid")
+    with pytest.raises(ValueError, match="not a run that resumes.*learner runs, morphology studies"):
+        metarl.resume(grid.run_dir)
     with pytest.raises(TypeError, match="meta-training runs only"):
         metarl.resume(cut, executor="ray")

@@ -611,7 +611,8 @@ fn kind_of(run_dir: &Path) -> Result<&'static str> {
     match lab_train::load_config(run_dir) {
         Ok(_) => Ok("train"),
         Err(e) => Err(Error::Usage(format!(
-            "{}: not a run that resumes (learner runs, morphology studies and meta-training              runs do): {e}",
+            "{}: not a run that resumes (learner runs, morphology studies and meta-training \
+             runs do): {e}",
             run_dir.display()
         ))),
     }
