@@ -7,7 +7,7 @@
 //! starts from, so two methods fine-tuned on the same seeds face the same rollout noise streams
 //! and minibatch orders: only their starting parameters differ.
 
-use crate::run::RunDir;
+use crate::run::{BOARD, RunDir};
 use crate::tensorboard::EventWriter;
 use metarl_core::{Error, Result, derive_seed};
 use metarl_envs::reach::tasks::{self, ReachTasks};
@@ -219,24 +219,12 @@ pub fn first_reaching(curve: &[f64], threshold: f64) -> Option<usize> {
 /// Header of the per-point metrics rows written by [`metrics_rows`].
 pub const METRICS_HEADER: &str = "target_index,target_x,target_y,target_z,seed,iteration,eval_success,eval_return,train_success,train_return,train_episodes";
 
-/// Subfolder of a study's run folder with its TensorBoard runs.
-pub const BOARD: &str = "tb";
-
 /// Starts the TensorBoard run `tb/<name>-seed<seed>` of a study (replacing one left there)
-/// with `seed_index`'s fine-tuning curve of `agg` as `eval/success` (mean over targets, step =
-/// PPO iteration); the caller may add more scalars before dropping it.
-pub fn seed_board(
-    run: &RunDir,
-    name: &str,
-    seeds: &[u64],
-    seed_index: usize,
-    agg: &Aggregate,
-) -> Result<EventWriter> {
-    let dir = run
-        .file(BOARD)
-        .join(format!("{name}-seed{}", seeds[seed_index]));
-    let mut w = EventWriter::replace(&dir)?;
-    for (i, v) in agg.per_seed[seed_index].iter().enumerate() {
+/// with the seed's fine-tuning curve `success` (mean over targets per PPO iteration) as
+/// `eval/success`; the caller may add more scalars before dropping it.
+pub fn seed_board(run: &RunDir, name: &str, seed: u64, success: &[f64]) -> Result<EventWriter> {
+    let mut w = EventWriter::replace(&run.file(BOARD).join(format!("{name}-seed{seed}")))?;
+    for (i, v) in success.iter().enumerate() {
         w.add_scalar("eval/success", i as i64, *v as f32)?;
     }
     Ok(w)

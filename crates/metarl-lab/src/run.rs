@@ -6,6 +6,10 @@ use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::time::{SystemTime, UNIX_EPOCH};
 
+/// Subfolder of a study's run folder with its TensorBoard runs, one per method and seed
+/// (`tb/<method>-seed<seed>`), so `tensorboard --logdir DIR/tb` overlays them.
+pub const BOARD: &str = "tb";
+
 /// A run's folder.
 #[derive(Clone, Debug)]
 pub struct RunDir {

@@ -1226,8 +1226,8 @@ fn write_boards(
     pre: &[Vec<Pretrained>],
 ) -> Result<()> {
     for (m, agg) in Method::ALL.iter().zip(aggs) {
-        for (i, &seed) in seeds.iter().enumerate() {
-            let mut w = finetune::seed_board(run, m.name(), seeds, i, agg)?;
+        for (&seed, success) in seeds.iter().zip(&agg.per_seed) {
+            let mut w = finetune::seed_board(run, m.name(), seed, success)?;
             let mine = pre
                 .iter()
                 .flatten()

@@ -58,9 +58,10 @@ mod cells;
 mod policy;
 mod report;
 
+pub use crate::run::BOARD;
 pub use bench::{MqlBench, bench_mql, bench_mql_mujoco};
 use cells::Cells;
-pub use cells::{BOARD, CellStatus, run_job, status};
+pub use cells::{CellStatus, run_job, status};
 pub use policy::{
     CellPolicy, CellSource, LoadedCell, POLICY_SUFFIX, load_cell_policy, load_cell_policy_with,
 };

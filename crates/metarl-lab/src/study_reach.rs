@@ -265,8 +265,8 @@ pub fn run(config: &StudyConfig, opts: &StudyOptions) -> Result<StudySummary> {
     let agg = aggregate(&finetune::curves(&results, config.seeds.len(), nt));
     write_metrics(&run, config, &targets, &results)?;
     write_curve(&run, &agg, &config.seeds)?;
-    for i in 0..config.seeds.len() {
-        finetune::seed_board(&run, "ppo", &config.seeds, i, &agg)?.flush()?;
+    for (&seed, success) in config.seeds.iter().zip(&agg.per_seed) {
+        finetune::seed_board(&run, "ppo", seed, success)?.flush()?;
     }
     plot(&agg, config).save_png(&run.file("success_vs_iteration.png"))?;
 

@@ -6,7 +6,7 @@ use super::{
     CELLS, EvalPoint, JobCurve, MakeEnv, MorphologyConfig, StudyOptions, TaskSplit, families,
     load_config, mean,
 };
-use crate::run::RunDir;
+use crate::run::{BOARD, RunDir};
 use crate::tensorboard::EventWriter;
 use metarl_algos::mtppo::MtPpo;
 use metarl_algos::ppo::Ppo;
@@ -155,9 +155,6 @@ impl Cell<'_> {
         self.cells.stop_after.filter(|&s| s < target)
     }
 }
-
-/// Subfolder of a run folder with one TensorBoard run per curve (`tb/<method>-seed<seed>`).
-pub const BOARD: &str = "tb";
 
 /// The TensorBoard run of one curve. It is rebuilt from the curve's points whenever its cell
 /// starts, fresh or resumed: an event file cannot be cut back to a checkpoint, and a cell
