@@ -510,6 +510,7 @@ fn grasp_reach_smoke_study_compares_four_methods_fairly() {
         ),
         (vec!["--set", "ppo.target_kl=0.01"], "target_kl"),
         (vec!["--set", "pretrain.mh_reptile.betaa=1"], "betaa"),
+        (vec!["--seed", "7,8,7"], "distinct seeds"),
     ] {
         let bad = metarl()
             .args(["study", "grasp-reach", "--quiet"])
@@ -660,6 +661,14 @@ fn morphology_config_layers_are_checked_before_work_starts() {
         (
             &["--config", f, "--set", "mql.adapt.meta_updates=-3"][..],
             &["`mql.adapt.meta_updates`", "-3"][..],
+        ),
+        (
+            &["--set", "seeds=[1, 2, 1]"][..],
+            &["`--seeds`: [1, 2, 1]", "distinct seeds"][..],
+        ),
+        (
+            &["--set", "methods=[\"mql\", \"mql\"]"][..],
+            &["`methods`", "distinct methods"][..],
         ),
     ] {
         let mut args = base.to_vec();

@@ -72,6 +72,31 @@ pub fn one_of(key: &str, v: &str, allowed: &[&str]) -> Result<()> {
     }
 }
 
+/// A list without repeats; `what` names its items in the plural ("methods").
+pub fn distinct<T: Ord + std::fmt::Debug>(key: &str, items: &[T], what: &str) -> Result<()> {
+    let mut sorted: Vec<&T> = items.iter().collect();
+    sorted.sort_unstable();
+    sorted.dedup();
+    if sorted.len() == items.len() {
+        Ok(())
+    } else {
+        Err(Error::invalid(
+            key,
+            format!("{items:?}"),
+            format!("distinct {what}"),
+        ))
+    }
+}
+
+/// A study's seeds: at least one, none repeated (a repeat would count one run twice in the
+/// spread over seeds).
+pub fn seeds(key: &str, seeds: &[u64]) -> Result<()> {
+    if seeds.is_empty() {
+        return Err(Error::invalid(key, "(none)", "at least one seed"));
+    }
+    distinct(key, seeds, "seeds")
+}
+
 fn short(key: &str) -> &str {
     key.rsplit('.').next().unwrap_or(key)
 }
@@ -102,5 +127,20 @@ mod tests {
                 .contains(">= 1")
         );
         assert!(in_closed("x", f64::NAN, 0.0, 1.0).is_err());
+    }
+
+    #[test]
+    fn seeds_must_be_given_and_distinct() {
+        assert!(seeds("--seeds", &[3, 1, 2]).is_ok());
+        assert_eq!(
+            seeds("--seeds", &[]).unwrap_err().to_string(),
+            "invalid value for `--seeds`: (none) (allowed: at least one seed)"
+        );
+        assert_eq!(
+            seeds("--seed", &[1, 2, 1]).unwrap_err().to_string(),
+            "invalid value for `--seed`: [1, 2, 1] (allowed: distinct seeds)"
+        );
+        assert!(distinct("methods", &["mql", "mtppo"], "methods").is_ok());
+        assert!(distinct("methods", &["mql", "mql"], "methods").is_err());
     }
 }

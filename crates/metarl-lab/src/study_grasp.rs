@@ -29,7 +29,7 @@ use crate::plot::{LineChart, Series};
 use crate::run::RunDir;
 pub use crate::study_reach::StudyOptions;
 use metarl_algos::ppo::PpoConfig;
-use metarl_core::validate::{Validate, at_least, in_closed, positive};
+use metarl_core::validate::{self, Validate, at_least, in_closed, positive};
 use metarl_core::{Error, Result, Task, derive_seed};
 use metarl_envs::reach::kinematics::Vec3;
 use metarl_envs::reach::tasks;
@@ -465,19 +465,7 @@ impl Validate for GraspConfig {
         if !matches!(self.env.name.as_str(), "reach" | "point3d") {
             return Err(Error::invalid("env.name", &self.env.name, "reach, point3d"));
         }
-        if self.seeds.is_empty() {
-            return Err(Error::invalid("--seed", "(none)", "at least one seed"));
-        }
-        let mut sorted = self.seeds.clone();
-        sorted.sort_unstable();
-        sorted.dedup();
-        if sorted.len() != self.seeds.len() {
-            return Err(Error::invalid(
-                "--seed",
-                format!("{:?}", self.seeds),
-                "distinct seeds",
-            ));
-        }
+        validate::seeds("--seed", &self.seeds)?;
         at_least("num_envs", self.num_envs as u64, 1)?;
         self.ppo.validate()?;
         // Early stopping on KL would give methods different numbers of gradient steps for the

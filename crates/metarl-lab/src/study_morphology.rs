@@ -44,7 +44,7 @@ use crate::run::RunDir;
 use metarl_algos::mtppo::MtPpoConfig;
 use metarl_algos::ppo::PpoConfig;
 use metarl_algos::td3::Td3Config;
-use metarl_core::validate::{Validate, at_least, one_of};
+use metarl_core::validate::{self, Validate, at_least, one_of};
 use metarl_core::{Env, Error, Result, Task};
 use metarl_meta::mql::{AdaptConfig, AdaptStats, MqlConfig};
 use serde::{Deserialize, Serialize};
@@ -264,29 +264,8 @@ impl Validate for MorphologyConfig {
         for m in &self.methods {
             one_of("methods", m, &METHODS)?;
         }
-        let mut sorted = self.methods.clone();
-        sorted.sort_unstable();
-        sorted.dedup();
-        if sorted.len() != self.methods.len() {
-            return Err(Error::invalid(
-                "methods",
-                format!("{:?}", self.methods),
-                "distinct methods",
-            ));
-        }
-        if self.seeds.is_empty() {
-            return Err(Error::invalid("--seeds", "(none)", "at least one seed"));
-        }
-        let mut s = self.seeds.clone();
-        s.sort_unstable();
-        s.dedup();
-        if s.len() != self.seeds.len() {
-            return Err(Error::invalid(
-                "--seeds",
-                format!("{:?}", self.seeds),
-                "distinct seeds",
-            ));
-        }
+        validate::distinct("methods", &self.methods, "methods")?;
+        validate::seeds("--seeds", &self.seeds)?;
         at_least("total_steps", self.total_steps, 1)?;
         at_least("eval_every", self.eval_every, 1)?;
         at_least("eval_episodes", self.eval_episodes as u64, 1)?;

@@ -23,7 +23,7 @@ pub use crate::finetune::{
 use crate::plot::{LineChart, Series};
 use crate::run::RunDir;
 use metarl_algos::ppo::PpoConfig;
-use metarl_core::validate::{Validate, at_least};
+use metarl_core::validate::{self, Validate, at_least};
 use metarl_core::{Error, Result};
 use metarl_envs::reach::kinematics::Vec3;
 use metarl_meta::{EnvSpec, InnerLearner, JobResult, LocalExecutor, PpoInner};
@@ -145,19 +145,7 @@ impl Validate for StudyConfig {
         if !matches!(self.env.name.as_str(), "reach" | "point3d") {
             return Err(Error::invalid("env.name", &self.env.name, "reach, point3d"));
         }
-        if self.seeds.is_empty() {
-            return Err(Error::invalid("--seeds", "(none)", "at least one seed"));
-        }
-        let mut sorted = self.seeds.clone();
-        sorted.sort_unstable();
-        sorted.dedup();
-        if sorted.len() != self.seeds.len() {
-            return Err(Error::invalid(
-                "--seeds",
-                format!("{:?}", self.seeds),
-                "distinct seeds",
-            ));
-        }
+        validate::seeds("--seeds", &self.seeds)?;
         at_least("iterations", self.iterations as u64, 1)?;
         at_least("num_envs", self.num_envs as u64, 1)?;
         at_least("eval_episodes", self.eval_episodes as u64, 1)?;
