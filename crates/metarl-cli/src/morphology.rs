@@ -61,13 +61,14 @@ pub struct MorphologyArgs {
     /// the study runs. Only --format may be given with it.
     #[arg(long, value_name = "RUN_DIR")]
     status: Option<PathBuf>,
-    /// Draw the seed's Figure 2 or 3 into this PNG from finished studies of one experiment
-    /// (--studies), one panel per study, and exit. Only --studies and --format may be given
-    /// with it.
+    /// Draw the seed's Figure 2 or 3 into this PNG from studies of one experiment
+    /// (--studies), one panel per study, and exit. A study still running is drawn as far as
+    /// its cells' last checkpoints (safe while it runs). Only --studies and --format may be
+    /// given with it.
     #[arg(long, value_name = "PNG", requires = "studies")]
     figure: Option<PathBuf>,
-    /// Comma-separated run folders of finished studies for --figure, e.g. the HalfCheetah and
-    /// the Ant study of one experiment.
+    /// Comma-separated run folders of studies for --figure, e.g. the HalfCheetah and the Ant
+    /// study of one experiment.
     #[arg(long, value_delimiter = ',', value_name = "DIR", requires = "figure")]
     studies: Option<Vec<PathBuf>>,
     /// Checkpoint every (method, seed) cell after every this many evaluations.
@@ -89,8 +90,8 @@ pub fn run(a: MorphologyArgs) -> Result<()> {
     if let (Some(png), Some(dirs)) = (&a.figure, &a.studies) {
         if study_flags(&a) || a.resume.is_some() || a.status.is_some() || a.threads.is_some() {
             return Err(Error::Usage(
-                "--figure only draws finished studies; only --studies and --format may be \
-                 given with it"
+                "--figure only draws studies' curves; only --studies and --format may be given \
+                 with it"
                     .into(),
             ));
         }

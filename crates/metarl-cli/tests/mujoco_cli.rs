@@ -440,7 +440,7 @@ fn a_figure_puts_finished_studies_of_one_experiment_side_by_side() {
         (Some(2 * w as u64), Some(h as u64))
     );
 
-    // Refused: a study of the other experiment, and an unfinished one.
+    // Refused: a study of the other experiment, and one with no curve yet.
     let other = dir.join("other");
     std::fs::create_dir_all(&other).unwrap();
     let cfg = std::fs::read_to_string(dir.join("hc/config.toml")).unwrap();
@@ -461,7 +461,7 @@ fn a_figure_puts_finished_studies_of_one_experiment_side_by_side() {
         &dir,
     );
     assert_eq!(o.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("has not finished"));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("nothing to draw"));
     std::fs::copy(dir.join("hc/summary.json"), other.join("summary.json")).unwrap();
     let o = metarl(
         &[

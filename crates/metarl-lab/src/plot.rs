@@ -356,12 +356,17 @@ impl LineChart {
                 c.text(l as i64 + 4, py as i64 - 10, label, TEXT_SCALE, draw::GRID);
             }
         }
-        let tw = Canvas::text_width(&self.title, TITLE_SCALE);
+        // A title too wide for the picture is drawn small rather than cut off at both ends.
+        let mut title_scale = TITLE_SCALE;
+        if Canvas::text_width(&self.title, title_scale) > self.width as i64 - 8 {
+            title_scale = TEXT_SCALE;
+        }
+        let tw = Canvas::text_width(&self.title, title_scale);
         c.text(
             (self.width as i64 - tw) / 2,
             8,
             &self.title,
-            TITLE_SCALE,
+            title_scale,
             draw::INK,
         );
         c.text(
@@ -371,9 +376,11 @@ impl LineChart {
             TEXT_SCALE,
             draw::INK,
         );
+        // Centred under the plot, but kept inside the picture when longer than the plot.
         let xw = Canvas::text_width(&self.x_label, TEXT_SCALE);
+        let x0 = ((l + r) / 2.0) as i64 - xw / 2;
         c.text(
-            ((l + r) / 2.0) as i64 - xw / 2,
+            x0.min(self.width as i64 - xw - 4).max(4),
             self.height as i64 - line_h(TEXT_SCALE) - 4,
             &self.x_label,
             TEXT_SCALE,
@@ -485,6 +492,39 @@ mod tests {
         assert_eq!(s, 50.0);
         assert_eq!((t[0], t[8]), (0.0, 400.0));
         assert_eq!(tick_label(-0.0, 0.1), "0.0");
+    }
+
+    #[test]
+    fn long_titles_and_labels_stay_whole_in_the_picture() {
+        let mut ch = chart();
+        ch.title = "W".repeat(70); // 840 px at the title scale, the chart is 800 wide
+        let c = ch.render().unwrap();
+        let ink: Vec<usize> = (8..8 + 7 * TITLE_SCALE as usize)
+            .flat_map(|y| (0..c.width).map(move |x| (x, y)))
+            .filter(|&(x, y)| c.pixels[y * c.width + x] == draw::INK)
+            .map(|(x, _)| x)
+            .collect();
+        let (lo, hi) = (ink.iter().min().unwrap(), ink.iter().max().unwrap());
+        assert!(*lo > 8 && *hi < c.width - 8, "title spans x {lo}..{hi}");
+        // A title that fits keeps the large scale: 6 glyphs of 12 px.
+        ch.title = "WWWWWW".into();
+        let c = ch.render().unwrap();
+        let row = 8 * c.width;
+        let xs: Vec<usize> = (0..c.width)
+            .filter(|&x| c.pixels[row + x] == draw::INK)
+            .collect();
+        assert!(xs.last().unwrap() - xs.first().unwrap() > 6 * 6, "{xs:?}");
+        // So does an x-axis label longer than the plot is wide.
+        ch.x_label = "W".repeat(120);
+        let c = ch.render().unwrap();
+        let rows = c.height - 11..c.height - 4;
+        let ink: Vec<usize> = rows
+            .flat_map(|y| (0..c.width).map(move |x| (x, y)))
+            .filter(|&(x, y)| c.pixels[y * c.width + x] == draw::INK)
+            .map(|(x, _)| x)
+            .collect();
+        let (lo, hi) = (ink.iter().min().unwrap(), ink.iter().max().unwrap());
+        assert!(*lo >= 4 && hi - lo > 700, "x label spans x {lo}..{hi}");
     }
 
     #[test]

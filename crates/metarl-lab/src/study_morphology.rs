@@ -65,7 +65,7 @@ pub use cells::{CellStatus, run_job, status};
 pub use policy::{
     CellPolicy, CellSource, LoadedCell, POLICY_SUFFIX, load_cell_policy, load_cell_policy_with,
 };
-pub use report::{aggregate, figure, method_label, plot, seed_claim};
+pub use report::{aggregate, figure, interim_plot, method_label, plot, seed_claim};
 use report::{method_result, report, write_curve, write_metrics};
 
 /// Bodies the study runs on.

@@ -144,7 +144,7 @@ fn a_study_killed_mid_cell_resumes_to_the_same_files() {
     c.total_steps = 1152;
     let split = TaskSplit::zeroshot(vec![goal(0.4, 0.3), goal(-0.3, 0.4)], goal(0.1, 0.5));
     let full = tmp("full");
-    study_morphology::run_with(&c, &split, &nav, &opts(&full, 2)).unwrap();
+    let full_summary = study_morphology::run_with(&c, &split, &nav, &opts(&full, 2)).unwrap();
     // Cells checkpoint at 384 and 768 steps: stop (as if killed) between checkpoints, twice.
     let cut = tmp("cut");
     let mut o = opts(&cut, 2);
@@ -184,6 +184,37 @@ fn a_study_killed_mid_cell_resumes_to_the_same_files() {
             "{c:?}"
         );
     }
+    // The figure of the running study draws its cells' curves as far as their checkpoints:
+    // exactly the uninterrupted study's curves up to 384 steps, both seeds of every method.
+    let so_far: Vec<study_morphology::JobCurve> = full_summary
+        .jobs
+        .iter()
+        .map(|j| {
+            let mut j = j.clone();
+            j.points.retain(|p| p.env_steps <= 384);
+            j
+        })
+        .collect();
+    let chart = study_morphology::interim_plot(&c, &so_far);
+    assert_eq!(chart.series.len(), 3);
+    for s in &chart.series {
+        assert_eq!(s.x, [0.0, 384.0], "{}", s.name);
+    }
+    assert!(chart.title.ends_with("in progress"), "{}", chart.title);
+    assert!(
+        chart.x_label.ends_with(
+            "so far: MT-PPO 2/2 seeds to 384, MQL 2/2 seeds to 384, TD3-context 2/2 seeds to 384"
+        ),
+        "{}",
+        chart.x_label
+    );
+    let want = chart.render().unwrap();
+    let fig = study_morphology::figure(std::slice::from_ref(&cut)).unwrap();
+    assert_eq!((fig.width, fig.height), (want.width, want.height));
+    assert!(
+        fig.pixels == want.pixels,
+        "the running study's figure differs"
+    );
     // Starting it again instead of resuming is refused with the way out.
     let e = study_morphology::run_with(&c, &split, &nav, &opts(&cut, 1)).unwrap_err();
     assert!(e.to_string().contains("--resume"), "{e}");

@@ -77,13 +77,7 @@ impl Cells {
         let stem = Self::stem(family, seed);
         let done = self.dir.join(format!("{stem}.json"));
         if done.is_file() {
-            let text = std::fs::read_to_string(&done).map_err(|e| Error::io(&done, e))?;
-            let saved: Vec<SavedCurve> =
-                serde_json::from_str(&text).map_err(|e| Error::Corrupt {
-                    path: done.clone(),
-                    what: format!("not a finished cell: {e}"),
-                })?;
-            let curves: Vec<JobCurve> = saved.iter().map(SavedCurve::restore).collect();
+            let curves = read_finished(&done)?;
             // Cells finished by a version without boards get theirs now.
             for c in &curves {
                 let run = Self::stem(&c.method, c.seed);
@@ -561,34 +555,50 @@ fn run_mql(
         mql.save_policy(&mut ck, "mql")?;
         c.save_policy(ck)?;
     }
-    let gradient_steps = mql.counters().updates;
-    let wall = wall_before + started.elapsed().as_secs_f64();
+    Ok(mql_curves(
+        config,
+        seed,
+        plain_points,
+        adapted_points,
+        adapt_stats,
+        mql.counters().updates,
+        wall_before + started.elapsed().as_secs_f64(),
+    ))
+}
+
+/// The curves one MQL training run gives, as the config asks: `mql` (the adapted copy's
+/// points in zero-shot, the meta-trained policy's in multitask, where no task is new) and
+/// `td3-context` (the meta-trained policy, never adapted).
+fn mql_curves(
+    config: &MorphologyConfig,
+    seed: u64,
+    plain: Vec<EvalPoint>,
+    adapted: Vec<EvalPoint>,
+    adaptation: Vec<AdaptStats>,
+    gradient_steps: u64,
+    wall_seconds: f64,
+) -> Vec<JobCurve> {
+    let want = |m: &str| config.methods.iter().any(|x| x == m);
+    let curve = |method: &str, points: Vec<EvalPoint>, adaptation: Vec<AdaptStats>| JobCurve {
+        method: method.into(),
+        seed,
+        points,
+        gradient_steps,
+        wall_seconds,
+        adaptation,
+    };
     let mut out = Vec::new();
     if want("mql") {
-        out.push(JobCurve {
-            method: "mql".into(),
-            seed,
-            points: if adapt {
-                adapted_points
-            } else {
-                plain_points.clone()
-            },
-            gradient_steps,
-            wall_seconds: wall,
-            adaptation: adapt_stats.clone(),
+        out.push(if config.zero_shot() {
+            curve("mql", adapted, adaptation)
+        } else {
+            curve("mql", plain.clone(), Vec::new())
         });
     }
     if want("td3-context") {
-        out.push(JobCurve {
-            method: "td3-context".into(),
-            seed,
-            points: plain_points,
-            gradient_steps,
-            wall_seconds: wall,
-            adaptation: Vec::new(),
-        });
+        out.push(curve("td3-context", plain, Vec::new()));
     }
-    Ok(out)
+    out
 }
 
 /// Evaluates a policy (`eval(env, id, seed)`) on every evaluation task; task `k` at point `p`
@@ -767,11 +777,7 @@ pub struct CellStatus {
 pub fn status(dir: &Path) -> Result<Vec<CellStatus>> {
     let config = load_config(dir)?;
     let cells = RunDir::open(dir)?.file(CELLS);
-    let last = |points: &[SavedPoint]| {
-        points
-            .last()
-            .map(|p| (p.env_steps, f64::from_bits(p.eval_return)))
-    };
+    let last = |points: &[EvalPoint]| points.last().map(|p| (p.env_steps, p.eval_return));
     let mut out = Vec::new();
     for family in families(&config) {
         for &seed in &config.seeds {
@@ -789,47 +795,33 @@ pub fn status(dir: &Path) -> Result<Vec<CellStatus>> {
                 eta_seconds: None,
             };
             if done.is_file() {
-                let text = std::fs::read_to_string(&done).map_err(|e| Error::io(&done, e))?;
-                let curves: Vec<SavedCurve> =
-                    serde_json::from_str(&text).map_err(|e| Error::Corrupt {
-                        path: done.clone(),
-                        what: format!("not a finished cell: {e}"),
-                    })?;
                 st.state = "done".into();
-                for c in &curves {
+                for c in &read_finished(&done)? {
                     let (steps, ret) = last(&c.points).unwrap_or((0, f64::NAN));
                     st.env_steps = st.env_steps.max(steps);
-                    st.wall_seconds = f64::from_bits(c.wall_seconds);
+                    st.wall_seconds = c.wall_seconds;
                     match c.method.as_str() {
                         "mql" => st.adapted_return = Some(ret),
                         _ => st.eval_return = Some(ret),
                     }
                 }
             } else if checkpoint.is_file() {
-                let meta = Checkpoint::read_metadata(&checkpoint)?;
-                let progress = meta.get("progress").ok_or_else(|| Error::Corrupt {
-                    path: checkpoint.clone(),
-                    what: "no `progress` metadata: not a study cell".into(),
-                })?;
-                let bad = |e: serde_json::Error| Error::Corrupt {
-                    path: checkpoint.clone(),
-                    what: format!("unreadable progress: {e}"),
-                };
                 st.state = "running".into();
-                let (steps, ret, adapted, wall) = if family == "mql" {
-                    let p: MqlProgress = serde_json::from_str(progress).map_err(bad)?;
-                    let (steps, ret) = last(&p.plain).unwrap_or((0, f64::NAN));
-                    let adapted = last(&p.adapted).map(|a| a.1);
-                    (steps, Some(ret), adapted, p.wall_seconds)
-                } else {
-                    let p: PpoProgress = serde_json::from_str(progress).map_err(bad)?;
-                    let (steps, ret) = last(&p.points).unwrap_or((0, f64::NAN));
-                    (steps, Some(ret), None, p.wall_seconds)
+                let (steps, ret, adapted, wall) = match read_progress(&checkpoint, family)? {
+                    Progress::Mql(p) => {
+                        let (steps, ret) = last(&p.plain).unwrap_or((0, f64::NAN));
+                        let adapted = last(&p.adapted).map(|a| a.1);
+                        (steps, Some(ret), adapted, p.wall_seconds)
+                    }
+                    Progress::Ppo(p) => {
+                        let (steps, ret) = last(&p.points).unwrap_or((0, f64::NAN));
+                        (steps, Some(ret), None, p.wall_seconds)
+                    }
                 };
                 st.env_steps = steps;
                 st.eval_return = ret;
                 st.adapted_return = adapted;
-                st.wall_seconds = f64::from_bits(wall);
+                st.wall_seconds = wall;
                 if steps > 0 {
                     let left = config.total_steps.saturating_sub(steps) as f64;
                     st.eta_seconds = Some(st.wall_seconds / steps as f64 * left);
@@ -839,6 +831,122 @@ pub fn status(dir: &Path) -> Result<Vec<CellStatus>> {
         }
     }
     Ok(out)
+}
+
+/// The curves of the study in run folder `dir` so far, for a figure of a study still running:
+/// a finished cell's curves whole, a running cell's up to its last checkpoint (read from the
+/// checkpoint's header, like [`status`]); cells not started give none.
+pub(super) fn curves_so_far(dir: &Path) -> Result<Vec<JobCurve>> {
+    let config = load_config(dir)?;
+    let cells = RunDir::open(dir)?.file(CELLS);
+    let mut out = Vec::new();
+    for family in families(&config) {
+        for &seed in &config.seeds {
+            let stem = Cells::stem(family, seed);
+            let done = cells.join(format!("{stem}.json"));
+            let checkpoint = cells.join(format!("{stem}.safetensors"));
+            if done.is_file() {
+                out.extend(read_finished(&done)?);
+            } else if checkpoint.is_file() {
+                out.extend(match read_progress(&checkpoint, family)? {
+                    Progress::Mql(p) => mql_curves(
+                        &config,
+                        seed,
+                        p.plain,
+                        p.adapted,
+                        p.adaptation,
+                        p.gradient_steps,
+                        p.wall_seconds,
+                    ),
+                    Progress::Ppo(p) => vec![JobCurve {
+                        method: "mtppo".into(),
+                        seed,
+                        points: p.points,
+                        gradient_steps: p.gradient_steps,
+                        wall_seconds: p.wall_seconds,
+                        adaptation: Vec::new(),
+                    }],
+                });
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// The curves of a finished cell (`cells/<cell>.json`).
+fn read_finished(path: &Path) -> Result<Vec<JobCurve>> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let saved: Vec<SavedCurve> = serde_json::from_str(&text).map_err(|e| Error::Corrupt {
+        path: path.to_path_buf(),
+        what: format!("not a finished cell: {e}"),
+    })?;
+    Ok(saved.iter().map(SavedCurve::restore).collect())
+}
+
+/// A running cell's progress as of its last checkpoint, its floats restored.
+enum Progress {
+    Mql(MqlSoFar),
+    Ppo(PpoSoFar),
+}
+
+struct MqlSoFar {
+    plain: Vec<EvalPoint>,
+    adapted: Vec<EvalPoint>,
+    adaptation: Vec<AdaptStats>,
+    gradient_steps: u64,
+    wall_seconds: f64,
+}
+
+struct PpoSoFar {
+    points: Vec<EvalPoint>,
+    gradient_steps: u64,
+    wall_seconds: f64,
+}
+
+/// The `progress` metadata of cell checkpoint `path` (of family `family`), read from the
+/// header alone: the learner and its replay buffers are not loaded.
+fn read_progress(path: &Path, family: &str) -> Result<Progress> {
+    let meta = Checkpoint::read_metadata(path)?;
+    let progress = meta.get("progress").ok_or_else(|| Error::Corrupt {
+        path: path.to_path_buf(),
+        what: "no `progress` metadata: not a study cell".into(),
+    })?;
+    let bad = |e: serde_json::Error| Error::Corrupt {
+        path: path.to_path_buf(),
+        what: format!("unreadable progress: {e}"),
+    };
+    let points = |v: &[SavedPoint]| v.iter().map(SavedPoint::restore).collect();
+    Ok(if family == "mql" {
+        let p: MqlProgress = serde_json::from_str(progress).map_err(bad)?;
+        // The learner's counters are in its own metadata (`mql.state`, see `Mql::save`).
+        let state: serde_json::Value = meta
+            .get("mql.state")
+            .map(|s| serde_json::from_str(s))
+            .transpose()
+            .map_err(bad)?
+            .unwrap_or_default();
+        let gradient_steps =
+            state["counters"]["updates"]
+                .as_u64()
+                .ok_or_else(|| Error::Corrupt {
+                    path: path.to_path_buf(),
+                    what: "no MQL counters (`mql.state`)".into(),
+                })?;
+        Progress::Mql(MqlSoFar {
+            plain: points(&p.plain),
+            adapted: points(&p.adapted),
+            adaptation: p.adaptation.iter().map(SavedAdapt::restore).collect(),
+            gradient_steps,
+            wall_seconds: f64::from_bits(p.wall_seconds),
+        })
+    } else {
+        let p: PpoProgress = serde_json::from_str(progress).map_err(bad)?;
+        Progress::Ppo(PpoSoFar {
+            points: points(&p.points),
+            gradient_steps: p.gradient_steps,
+            wall_seconds: f64::from_bits(p.wall_seconds),
+        })
+    })
 }
 
 /// Runs one job without checkpoints: `mtppo`, or `mql` (the curves of whichever of MQL and

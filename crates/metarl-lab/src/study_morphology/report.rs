@@ -153,11 +153,7 @@ pub fn method_label(m: &str) -> &str {
 
 /// The figure: evaluation return vs training env steps, mean over seeds with the min-max band.
 pub fn plot(config: &MorphologyConfig, agg: &[MethodCurve]) -> LineChart {
-    let (what, fig) = if config.zero_shot() {
-        ("zero-shot on the held-out variant", 3)
-    } else {
-        ("multi-task, mean over the 3 variants", 2)
-    };
+    let (what, fig) = panel_subject(config);
     LineChart {
         title: format!("{}: {what} (seed 003 Fig. {fig})", config.env),
         x_label: "training env steps".into(),
@@ -181,13 +177,14 @@ pub fn plot(config: &MorphologyConfig, agg: &[MethodCurve]) -> LineChart {
     }
 }
 
-/// The seed's Figure 2 (multitask) or 3 (zeroshot) from finished studies of one experiment,
-/// e.g. HalfCheetah's and Ant's: one panel per study, left to right in the order given, each
-/// the study's own `return_vs_steps.png` redrawn from its `summary.json`.
+/// The seed's Figure 2 (multitask) or 3 (zeroshot) from studies of one experiment, e.g.
+/// HalfCheetah's and Ant's: one panel per study, left to right in the order given. A finished
+/// study's panel is its own `return_vs_steps.png`, redrawn from its `summary.json`; a study
+/// still running gets a panel of its curves so far (see [`interim_plot`]).
 pub fn figure(dirs: &[PathBuf]) -> Result<Canvas> {
     if dirs.is_empty() {
         return Err(Error::Usage(
-            "a figure needs the run folders of finished studies: --studies DIR,DIR".into(),
+            "a figure needs the run folders of studies: --studies DIR,DIR".into(),
         ));
     }
     let mut first: Option<(String, &Path)> = None;
@@ -195,19 +192,30 @@ pub fn figure(dirs: &[PathBuf]) -> Result<Canvas> {
     for dir in dirs {
         let config = load_config(dir)?;
         let path = dir.join("summary.json");
-        if !path.exists() {
-            return Err(Error::Usage(format!(
-                "{}: the study has not finished (no summary.json); see `metarl study morphology \
-                 --status {}`",
-                dir.display(),
-                dir.display()
-            )));
-        }
-        let saved: SummaryCurves = serde_json::from_str(&metarl_core::io::read_to_string(&path)?)
-            .map_err(|e| Error::Parse {
-            path: path.clone(),
-            what: format!("not a morphology study summary: {e}"),
-        })?;
+        let chart = if path.exists() {
+            let text = metarl_core::io::read_to_string(&path)?;
+            let saved: SummaryCurves = serde_json::from_str(&text).map_err(|e| Error::Parse {
+                path: path.clone(),
+                what: format!("not a morphology study summary: {e}"),
+            })?;
+            let curves: Vec<MethodCurve> = saved
+                .curves
+                .into_iter()
+                .map(SummaryCurve::restore)
+                .collect();
+            plot(&config, &curves)
+        } else {
+            let curves = super::cells::curves_so_far(dir)?;
+            if curves.is_empty() {
+                return Err(Error::Usage(format!(
+                    "{}: no cell of the study has checkpointed yet, so there is nothing to draw; \
+                     see `metarl study morphology --status {}`",
+                    dir.display(),
+                    dir.display()
+                )));
+            }
+            interim_plot(&config, &curves)
+        };
         match &first {
             None => first = Some((config.experiment.clone(), dir)),
             Some((experiment, d)) if *experiment != config.experiment => {
@@ -222,14 +230,66 @@ pub fn figure(dirs: &[PathBuf]) -> Result<Canvas> {
             }
             Some(_) => {}
         }
-        let curves: Vec<MethodCurve> = saved
-            .curves
-            .into_iter()
-            .map(SummaryCurve::restore)
-            .collect();
-        panels.push(plot(&config, &curves).render()?);
+        panels.push(chart.render()?);
     }
     Ok(Canvas::hstack(&panels, crate::draw::BG))
+}
+
+/// What a panel shows and which of the seed's figures it is.
+fn panel_subject(config: &MorphologyConfig) -> (&'static str, u8) {
+    if config.zero_shot() {
+        ("zero-shot on the held-out variant", 3)
+    } else {
+        ("multi-task, mean over 3 variants", 2)
+    }
+}
+
+/// The figure of a study still running, from its cells' curves so far: each method's mean and
+/// min-max band over the seeds it has curves of, up to the shortest of them (so every point
+/// is a mean over the same seeds); the title says the study is in progress, the x-axis label
+/// how many seeds of each method and how far. Methods without a curve yet are left out.
+pub fn interim_plot(config: &MorphologyConfig, curves: &[JobCurve]) -> LineChart {
+    let methods: Vec<&String> = config
+        .methods
+        .iter()
+        .filter(|m| curves.iter().any(|c| &c.method == *m))
+        .collect();
+    let agg: Vec<MethodCurve> = methods.iter().map(|m| aggregate(m, curves)).collect();
+    let mut chart = plot(config, &agg);
+    chart.title = format!("{}: {}, in progress", config.env, panel_subject(config).0);
+    chart.y_label = format!(
+        "eval return (deterministic, {}-step episodes; mean of the seeds so far, band min-max)",
+        config.max_episode_steps
+    );
+    let so_far: Vec<String> = methods
+        .iter()
+        .zip(&agg)
+        .map(|(m, a)| {
+            let seeds = curves.iter().filter(|c| &c.method == *m).count();
+            let to = a.env_steps.last().copied().unwrap_or(0);
+            // The legend has the long names; here the short ones keep the line in the panel.
+            let name = method_label(m).split(" (").next().unwrap_or(m);
+            format!(
+                "{name} {seeds}/{} seeds to {}",
+                config.seeds.len(),
+                steps_label(to)
+            )
+        })
+        .collect();
+    chart.x_label = format!("training env steps; so far: {}", so_far.join(", "));
+    chart
+}
+
+/// `1.2M`, `725k`, `950`: env steps for a legend.
+fn steps_label(steps: u64) -> String {
+    if steps >= 1_000_000 {
+        let m = format!("{:.2}", steps as f64 / 1e6);
+        format!("{}M", m.trim_end_matches('0').trim_end_matches('.'))
+    } else if steps >= 1000 {
+        format!("{}k", steps / 1000)
+    } else {
+        steps.to_string()
+    }
 }
 
 /// The aggregated curves of a `summary.json`, read back. JSON has no NaN (`serde_json` writes
