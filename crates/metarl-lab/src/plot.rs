@@ -58,7 +58,7 @@ pub struct LineChart {
     pub series: Vec<Series>,
     /// Fixed x range; `None`: the data's.
     pub x_range: Option<(f64, f64)>,
-    /// Fixed y range; `None`: the data's (bands included).
+    /// Fixed y range; `None`: the data's (bands included), with 3 % room above and below.
     pub y_range: Option<(f64, f64)>,
     /// Horizontal reference lines (value, label), e.g. a success threshold.
     pub h_lines: Vec<(f64, String)>,
@@ -211,7 +211,10 @@ impl LineChart {
                 (a, b)
             }
         };
-        (widen(xs), widen(ys))
+        // A little room above and below, so a curve at its extreme is not hidden by the frame.
+        let (lo, hi) = widen(ys);
+        let pad = (hi - lo) * 0.03;
+        (widen(xs), (lo - pad, hi + pad))
     }
 
     /// The plot rectangle and axis ranges this chart will use.
@@ -477,6 +480,13 @@ mod tests {
         // The data range maps to the plot rectangle's corners.
         assert_eq!(f.to_px(0.0, 0.0), (f.left, f.bottom));
         assert_eq!(f.to_px(10.0, 1.0), (f.right, f.top));
+        // Without a fixed range the data's extremes sit just inside the frame.
+        let free = LineChart {
+            y_range: None,
+            ..chart()
+        }
+        .frame();
+        assert!((free.y.0 + 0.03).abs() < 1e-12 && (free.y.1 - 1.03).abs() < 1e-12);
         // The legend swatches carry the series colours.
         assert!(c.pixels.contains(&draw::SERIES[1]));
         assert!(c.pixels[..].iter().filter(|&&p| p == draw::INK).count() > 100);
