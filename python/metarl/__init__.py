@@ -11,7 +11,8 @@
   ``metarl.resume(run_dir)`` continues an interrupted one.
 - ``metarl.load_cell(study_dir, "mql-seed1")``: the trained policy of a cell of a morphology
   study, to play on the study's leg-scaled body (``make_env()``) by hand;
-  ``metarl.study_status(study_dir)`` says where each cell stands.
+  ``metarl.study_status(study_dir)`` says where each cell stands and
+  ``metarl.study_figure(png, [study_dir, ...])`` draws the seed's figure, also mid-run.
 - ``metarl.meta``: meta-training with the inner loops on a Ray cluster
   (``executor = "ray"``), ``resume`` of an interrupted run, and ``run_job`` for Ray workers.
 
@@ -50,6 +51,7 @@ __all__ = [
     "make",
     "make_vec",
     "resume",
+    "study_figure",
     "study_status",
     "train",
 ]
@@ -313,6 +315,20 @@ def study_status(study_dir: str | os.PathLike) -> list[dict[str, Any]]:
     (``None`` where there is none). Reads only headers, so it is quick and safe while the study
     runs; the live curves are in ``study_dir/tb`` (TensorBoard)."""
     return json.loads(_core.study_status(os.fspath(study_dir)))
+
+
+def study_figure(
+    png: str | os.PathLike, studies: list[str | os.PathLike]
+) -> dict[str, Any]:
+    """Draws the robust-RL seed's Figure 2 (multitask) or 3 (zero-shot) into ``png``, as
+    ``metarl study morphology --figure`` does: one panel per morphology study in ``studies``
+    (all of one experiment, e.g. the HalfCheetah and the Ant study), left to right. A finished
+    study's panel is its own figure; a study still running is drawn as far as its cells' last
+    checkpoints (safe while it runs). Returns ``figure`` (the path), ``panels``, ``width`` and
+    ``height``."""
+    out = json.loads(_core.study_figure(os.fspath(png), [os.fspath(s) for s in studies]))
+    out["figure"] = Path(out["figure"])
+    return out
 
 
 def resume(

@@ -1,6 +1,8 @@
 """metarl.train from Python for the CLI's learners and studies, and loading runs back."""
 
 import json
+import struct
+import zlib
 
 import numpy as np
 import pytest
@@ -17,6 +19,28 @@ SMALL_PPO = {
     "env": {"name": "nav2d"},
     "ppo": {"num_steps": 256, "num_minibatches": 4, "update_epochs": 2},
 }
+
+
+def png_size(path):
+    """(width, height) of a PNG, after checking every chunk's CRC and that the inflated image
+    data holds exactly `height` filtered rows (Python's own zlib does the decoding)."""
+    b = open(path, "rb").read()
+    assert b[:8] == b"\x89PNG\r\n\x1a\n", path
+    at, idat, ihdr = 8, b"", None
+    while at < len(b):
+        (n,) = struct.unpack(">I", b[at:at + 4])
+        kind, data = b[at + 4:at + 8], b[at + 8:at + 8 + n]
+        (crc,) = struct.unpack(">I", b[at + 8 + n:at + 12 + n])
+        assert zlib.crc32(kind + data) == crc, f"bad CRC in {kind!r}"
+        if kind == b"IHDR":
+            ihdr = struct.unpack(">IIBBBBB", data)
+        elif kind == b"IDAT":
+            idat += data
+        at += 12 + n
+    w, h, depth, colour = ihdr[:4]
+    channels = {0: 1, 2: 3, 3: 1, 4: 2, 6: 4}[colour]
+    assert len(zlib.decompress(idat)) == h * (1 + (w * channels * depth + 7) // 8)
+    return w, h
 
 
 def test_ppo_run_returns_arrays_and_its_checkpoint_loads_back(tmp_path):
@@ -201,6 +225,12 @@ def test_resume_continues_a_learner_run_and_a_morphology_study_bit_for_bit(tmp_p
     with pytest.raises(RuntimeError, match="--resume"):
         metarl._core.train(cfg, runs=str(tmp_path), out=str(cut), stop_after=500)
     assert {c["state"] for c in metarl.study_status(cut)} == {"running"}
+    # The running study draws as far as its checkpoints; with the finished one, two panels.
+    fig = metarl.study_figure(tmp_path / "fig3.png", [cut])
+    assert (fig["panels"], fig["width"], fig["height"]) == (1, 800, 500)
+    assert png_size(fig["figure"]) == (800, 500)
+    fig = metarl.study_figure(tmp_path / "fig3.png", [cut, whole.run_dir])
+    assert png_size(fig["figure"]) == (1600, 500)
     r = metarl.resume(cut, threads=2)
     assert r.kind == "morphology" and r.run_dir == cut
     for f in ["metrics.csv", "curve.csv", "return_vs_steps.png", "config.toml"]:

@@ -44,6 +44,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<runs::PyCellPolicy>()?;
     m.add_function(wrap_pyfunction!(runs::load_cell, m)?)?;
     m.add_function(wrap_pyfunction!(runs::study_status, m)?)?;
+    m.add_function(wrap_pyfunction!(runs::study_figure, m)?)?;
     m.add_function(wrap_pyfunction!(runs::run_kind, m)?)?;
     m.add_function(wrap_pyfunction!(runs::resume, m)?)?;
     m.add_function(wrap_pyfunction!(runs::derive_seed, m)?)?;

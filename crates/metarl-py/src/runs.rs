@@ -685,6 +685,24 @@ pub fn study_status(py: Python<'_>, study_dir: PathBuf) -> PyResult<String> {
     json(&cells).py()
 }
 
+/// Draws the seed's Figure 2 or 3 from the morphology studies `studies` (one panel each, a
+/// running study as far as its cells' checkpoints) into `png` (`metarl study morphology
+/// --figure`), as JSON: `figure`, `panels`, `width`, `height`.
+#[pyfunction]
+pub fn study_figure(py: Python<'_>, png: PathBuf, studies: Vec<PathBuf>) -> PyResult<String> {
+    py.detach(|| {
+        let canvas = study_morphology::figure(&studies)?;
+        canvas.save_png(&png)?;
+        json(&serde_json::json!({
+            "figure": png,
+            "panels": studies.len(),
+            "width": canvas.width,
+            "height": canvas.height,
+        }))
+    })
+    .py()
+}
+
 /// Loads the policy of cell `cell` (`mql-seed1`, ...) of the morphology study in `study_dir`
 /// (a finished cell's, or a running cell's last checkpoint) for the study's evaluation task
 /// `task`.
