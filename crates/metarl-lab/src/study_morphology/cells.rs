@@ -775,60 +775,61 @@ pub struct CellStatus {
 /// and the checkpoints' headers (nothing is loaded into a learner, so this is quick even with
 /// replay buffers of hundreds of megabytes, and safe while the study runs).
 pub fn status(dir: &Path) -> Result<Vec<CellStatus>> {
-    let config = load_config(dir)?;
-    let cells = RunDir::open(dir)?.file(CELLS);
+    let (config, files) = cell_files(dir)?;
     let last = |points: &[EvalPoint]| points.last().map(|p| (p.env_steps, p.eval_return));
     let mut out = Vec::new();
-    for family in families(&config) {
-        for &seed in &config.seeds {
-            let stem = Cells::stem(family, seed);
-            let done = cells.join(format!("{stem}.json"));
-            let checkpoint = cells.join(format!("{stem}.safetensors"));
-            let mut st = CellStatus {
-                cell: stem.clone(),
-                state: "not started".into(),
-                env_steps: 0,
-                total_steps: config.total_steps,
-                eval_return: None,
-                adapted_return: None,
-                wall_seconds: 0.0,
-                eta_seconds: None,
-            };
-            if done.is_file() {
-                st.state = "done".into();
-                for c in &read_finished(&done)? {
-                    let (steps, ret) = last(&c.points).unwrap_or((0, f64::NAN));
-                    st.env_steps = st.env_steps.max(steps);
-                    st.wall_seconds = c.wall_seconds;
-                    match c.method.as_str() {
-                        "mql" => st.adapted_return = Some(ret),
-                        _ => st.eval_return = Some(ret),
-                    }
-                }
-            } else if checkpoint.is_file() {
-                st.state = "running".into();
-                let (steps, ret, adapted, wall) = match read_progress(&checkpoint, family)? {
-                    Progress::Mql(p) => {
-                        let (steps, ret) = last(&p.plain).unwrap_or((0, f64::NAN));
-                        let adapted = last(&p.adapted).map(|a| a.1);
-                        (steps, Some(ret), adapted, p.wall_seconds)
-                    }
-                    Progress::Ppo(p) => {
-                        let (steps, ret) = last(&p.points).unwrap_or((0, f64::NAN));
-                        (steps, Some(ret), None, p.wall_seconds)
-                    }
-                };
-                st.env_steps = steps;
-                st.eval_return = ret;
-                st.adapted_return = adapted;
-                st.wall_seconds = wall;
-                if steps > 0 {
-                    let left = config.total_steps.saturating_sub(steps) as f64;
-                    st.eta_seconds = Some(st.wall_seconds / steps as f64 * left);
+    for CellFiles {
+        family,
+        stem,
+        done,
+        checkpoint,
+        ..
+    } in files
+    {
+        let mut st = CellStatus {
+            cell: stem,
+            state: "not started".into(),
+            env_steps: 0,
+            total_steps: config.total_steps,
+            eval_return: None,
+            adapted_return: None,
+            wall_seconds: 0.0,
+            eta_seconds: None,
+        };
+        if done.is_file() {
+            st.state = "done".into();
+            for c in &read_finished(&done)? {
+                let (steps, ret) = last(&c.points).unwrap_or((0, f64::NAN));
+                st.env_steps = st.env_steps.max(steps);
+                st.wall_seconds = c.wall_seconds;
+                match c.method.as_str() {
+                    "mql" => st.adapted_return = Some(ret),
+                    _ => st.eval_return = Some(ret),
                 }
             }
-            out.push(st);
+        } else if checkpoint.is_file() {
+            st.state = "running".into();
+            let (steps, ret, adapted, wall) = match read_progress(&checkpoint, family)? {
+                Progress::Mql(p) => {
+                    let (steps, ret) = last(&p.plain).unwrap_or((0, f64::NAN));
+                    let adapted = last(&p.adapted).map(|a| a.1);
+                    (steps, Some(ret), adapted, p.wall_seconds)
+                }
+                Progress::Ppo(p) => {
+                    let (steps, ret) = last(&p.points).unwrap_or((0, f64::NAN));
+                    (steps, Some(ret), None, p.wall_seconds)
+                }
+            };
+            st.env_steps = steps;
+            st.eval_return = ret;
+            st.adapted_return = adapted;
+            st.wall_seconds = wall;
+            if steps > 0 {
+                let left = config.total_steps.saturating_sub(steps) as f64;
+                st.eta_seconds = Some(st.wall_seconds / steps as f64 * left);
+            }
         }
+        out.push(st);
     }
     Ok(out)
 }
@@ -837,40 +838,73 @@ pub fn status(dir: &Path) -> Result<Vec<CellStatus>> {
 /// a finished cell's curves whole, a running cell's up to its last checkpoint (read from the
 /// checkpoint's header, like [`status`]); cells not started give none.
 pub(super) fn curves_so_far(dir: &Path) -> Result<Vec<JobCurve>> {
-    let config = load_config(dir)?;
-    let cells = RunDir::open(dir)?.file(CELLS);
+    let (config, files) = cell_files(dir)?;
     let mut out = Vec::new();
-    for family in families(&config) {
-        for &seed in &config.seeds {
-            let stem = Cells::stem(family, seed);
-            let done = cells.join(format!("{stem}.json"));
-            let checkpoint = cells.join(format!("{stem}.safetensors"));
-            if done.is_file() {
-                out.extend(read_finished(&done)?);
-            } else if checkpoint.is_file() {
-                out.extend(match read_progress(&checkpoint, family)? {
-                    Progress::Mql(p) => mql_curves(
-                        &config,
-                        seed,
-                        p.plain,
-                        p.adapted,
-                        p.adaptation,
-                        p.gradient_steps,
-                        p.wall_seconds,
-                    ),
-                    Progress::Ppo(p) => vec![JobCurve {
-                        method: "mtppo".into(),
-                        seed,
-                        points: p.points,
-                        gradient_steps: p.gradient_steps,
-                        wall_seconds: p.wall_seconds,
-                        adaptation: Vec::new(),
-                    }],
-                });
-            }
+    for CellFiles {
+        family,
+        seed,
+        done,
+        checkpoint,
+        ..
+    } in files
+    {
+        if done.is_file() {
+            out.extend(read_finished(&done)?);
+        } else if checkpoint.is_file() {
+            out.extend(match read_progress(&checkpoint, family)? {
+                Progress::Mql(p) => mql_curves(
+                    &config,
+                    seed,
+                    p.plain,
+                    p.adapted,
+                    p.adaptation,
+                    p.gradient_steps,
+                    p.wall_seconds,
+                ),
+                Progress::Ppo(p) => vec![JobCurve {
+                    method: "mtppo".into(),
+                    seed,
+                    points: p.points,
+                    gradient_steps: p.gradient_steps,
+                    wall_seconds: p.wall_seconds,
+                    adaptation: Vec::new(),
+                }],
+            });
         }
     }
     Ok(out)
+}
+
+/// Where one cell of a study keeps its files.
+struct CellFiles {
+    family: &'static str,
+    seed: u64,
+    stem: String,
+    /// The finished cell's curves (`cells/<stem>.json`).
+    done: PathBuf,
+    /// The running cell's last checkpoint (`cells/<stem>.safetensors`).
+    checkpoint: PathBuf,
+}
+
+/// The config of the study in run folder `dir` and its cells' files, in `--status` order
+/// (family, then seed).
+fn cell_files(dir: &Path) -> Result<(MorphologyConfig, Vec<CellFiles>)> {
+    let config = load_config(dir)?;
+    let cells = RunDir::open(dir)?.file(CELLS);
+    let mut files = Vec::new();
+    for family in families(&config) {
+        for &seed in &config.seeds {
+            let stem = Cells::stem(family, seed);
+            files.push(CellFiles {
+                family,
+                seed,
+                done: cells.join(format!("{stem}.json")),
+                checkpoint: cells.join(format!("{stem}.safetensors")),
+                stem,
+            });
+        }
+    }
+    Ok((config, files))
 }
 
 /// The curves of a finished cell (`cells/<cell>.json`).
