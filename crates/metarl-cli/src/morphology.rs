@@ -57,8 +57,9 @@ pub struct MorphologyArgs {
     #[arg(long, value_name = "RUN_DIR")]
     resume: Option<PathBuf>,
     /// Show where every (method, seed) cell of the study in this run folder stands (done,
-    /// running or not started; env steps, latest evaluation, wall time) and exit; safe while
-    /// the study runs. Only --format may be given with it.
+    /// running, started, i.e. begun but not yet checkpointed, or not started; env steps,
+    /// latest evaluation, wall time) and exit; safe while the study runs. Only --format may be
+    /// given with it.
     #[arg(long, value_name = "RUN_DIR")]
     status: Option<PathBuf>,
     /// Draw the seed's Figure 2 or 3 into this PNG from studies of one experiment

@@ -138,6 +138,42 @@ fn assert_same_study(a: &Path, b: &Path) {
 }
 
 #[test]
+fn a_cell_killed_before_its_first_checkpoint_shows_as_started_and_starts_over() {
+    let mut c = MorphologyConfig::preset("tiny", "half-cheetah", "zeroshot").unwrap();
+    c.seeds = vec![1];
+    c.total_steps = 768;
+    let split = TaskSplit::zeroshot(vec![goal(0.4, 0.3), goal(-0.3, 0.4)], goal(0.1, 0.5));
+    let full = tmp("first-full");
+    study_morphology::run_with(&c, &split, &nav, &opts(&full, 1)).unwrap();
+    // The first checkpoint comes at 384 steps: stop both cells well before it.
+    let cut = tmp("first-cut");
+    let mut o = opts(&cut, 1);
+    o.stop_after = Some(100);
+    study_morphology::run_with(&c, &split, &nav, &o).unwrap_err();
+    assert!(!cut.join("cells/mql-seed1.safetensors").exists());
+    let st = study_morphology::status(&cut).unwrap();
+    assert_eq!(st.len(), 2);
+    for c in &st {
+        assert_eq!(c.state, "started", "{c:?}");
+        assert_eq!(
+            (c.env_steps, c.eval_return, c.eta_seconds),
+            (0, None, None),
+            "{c:?}"
+        );
+    }
+    o.resume = true;
+    o.stop_after = None;
+    study_morphology::run_with(&c, &split, &nav, &o).unwrap();
+    assert_same_study(&full, &cut);
+    assert!(
+        study_morphology::status(&cut)
+            .unwrap()
+            .iter()
+            .all(|c| c.state == "done")
+    );
+}
+
+#[test]
 fn a_study_killed_mid_cell_resumes_to_the_same_files() {
     let mut c = MorphologyConfig::preset("tiny", "half-cheetah", "zeroshot").unwrap();
     c.seeds = vec![1, 2];

@@ -754,7 +754,9 @@ fn run_mtppo(
 pub struct CellStatus {
     /// `mtppo-seed1`, `mql-seed2`, ...: the cell's file stem in `cells/`.
     pub cell: String,
-    /// `done`, `running` (a checkpoint, the cell unfinished) or `not started`.
+    /// `done`, `running` (a checkpoint, the cell unfinished), `started` (its curves'
+    /// TensorBoard runs begun, no checkpoint yet: killed now, it starts over) or
+    /// `not started`.
     pub state: String,
     /// Training env steps of the cell's latest evaluation.
     pub env_steps: u64,
@@ -783,6 +785,7 @@ pub fn status(dir: &Path) -> Result<Vec<CellStatus>> {
         stem,
         done,
         checkpoint,
+        board,
         ..
     } in files
     {
@@ -828,6 +831,10 @@ pub fn status(dir: &Path) -> Result<Vec<CellStatus>> {
                 let left = config.total_steps.saturating_sub(steps) as f64;
                 st.eta_seconds = Some(st.wall_seconds / steps as f64 * left);
             }
+        } else if board.is_dir() {
+            // A cell makes its TensorBoard run when it begins, long before its first
+            // checkpoint on the paper preset (25k steps, minutes of MQL).
+            st.state = "started".into();
         }
         out.push(st);
     }
@@ -884,13 +891,16 @@ struct CellFiles {
     done: PathBuf,
     /// The running cell's last checkpoint (`cells/<stem>.safetensors`).
     checkpoint: PathBuf,
+    /// The TensorBoard run of the cell's (first) curve, `tb/<stem>`, made when the cell begins.
+    board: PathBuf,
 }
 
 /// The config of the study in run folder `dir` and its cells' files, in `--status` order
 /// (family, then seed).
 fn cell_files(dir: &Path) -> Result<(MorphologyConfig, Vec<CellFiles>)> {
     let config = load_config(dir)?;
-    let cells = RunDir::open(dir)?.file(CELLS);
+    let run = RunDir::open(dir)?;
+    let (cells, boards) = (run.file(CELLS), run.file(BOARD));
     let mut files = Vec::new();
     for family in families(&config) {
         for &seed in &config.seeds {
@@ -900,6 +910,7 @@ fn cell_files(dir: &Path) -> Result<(MorphologyConfig, Vec<CellFiles>)> {
                 seed,
                 done: cells.join(format!("{stem}.json")),
                 checkpoint: cells.join(format!("{stem}.safetensors")),
+                board: boards.join(&stem),
                 stem,
             });
         }
