@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The test command of README.md (and of CI): set everything up, then run every test suite:
-# formatting, the Rust tests (MuJoCo envs included), the Python read-back tests and the
-# browser tests of the web demo. The last line printed is the browser tests' "N passed, N failed".
+# formatting, lints (clippy -D warnings), the Rust tests (MuJoCo envs included), the Python
+# read-back tests and the browser tests of the web demo. The last line printed is the browser tests' "N passed, N failed".
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
@@ -14,9 +14,13 @@ features=(--features metarl-cli/mujoco,metarl-envs/mujoco)
 # A test run is not an edit loop: incremental caches would only cost time and disk (GBs).
 export CARGO_INCREMENTAL=0
 mkdir -p target
+echo "[test] cargo clippy -D warnings (with and without MuJoCo)"
+cargo clippy --workspace --all-targets --quiet -- -D warnings
+cargo clippy --workspace --all-targets --quiet "${features[@]}" -- -D warnings
 echo "[test] rustdoc of the library crates (broken links and private links are errors)"
-RUSTDOCFLAGS="-D warnings" cargo doc --no-deps --quiet --features metarl-lab/mujoco,metarl-envs/mujoco \
-  -p metarl-core -p metarl-nn -p metarl-envs -p metarl-algos -p metarl-meta -p metarl-lab -p metarl-web
+RUSTDOCFLAGS="-D warnings" cargo doc --no-deps --quiet --features metarl-lab/mujoco,metarl-envs/mujoco,metarl-draw/mujoco \
+  -p metarl-core -p metarl-nn -p metarl-envs -p metarl-algos -p metarl-meta -p metarl-records -p metarl-draw \
+  -p metarl-lab -p metarl-web
 echo "[test] Rust tests"
 cargo test --workspace --all-targets "${features[@]}" --no-fail-fast 2>&1 | tee target/cargo-test.log
 # Doc examples too (--all-targets skips them).

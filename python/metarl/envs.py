@@ -16,21 +16,12 @@ import numpy as np
 
 from . import _core
 
-#: Gymnasium ids (``metarl/<Id>-v0``) of the registry names; a name missing here gets its
-#: CamelCase spelling.
-GYM_IDS = {
-    "nav2d": "Nav2d",
-    "pendulum": "Pendulum",
-    "cartpole": "CartPole",
-    "reach": "Reach",
-    "point3d": "Point3d",
-    "half-cheetah": "HalfCheetahMorph",
-    "ant": "AntMorph",
-    "half-cheetah-vel": "HalfCheetahVel",
-    "half-cheetah-dir": "HalfCheetahDir",
-    "ant-dir": "AntDir",
-    "ant-goal": "AntGoal",
-}
+#: The environment table of the Rust registry (``metarl_envs::registry::TABLE``): one
+#: ``(name, gym_id, render_fps, summary)`` per environment of this build.
+ENV_TABLE = tuple(_core.env_table())
+
+#: Gymnasium ids (``metarl/<Id>-v0``) of the registry names, short form (``Nav2d``).
+GYM_IDS = {name: gid.removeprefix("metarl/").removesuffix("-v0") for name, gid, _, _ in ENV_TABLE}
 
 #: Keyword options that choose a task instead of configuring the environment.
 TASK_OPTIONS = ("task", "leg_scale", "goal", "target_velocity", "direction")
@@ -40,16 +31,7 @@ TASK_OPTIONS = ("task", "leg_scale", "goal", "target_velocity", "direction")
 RENDER_MODES = ("rgb_array",)
 #: Frames per second of ``metadata["render_fps"]``: the environments' own time steps where
 #: they have one (MuJoCo bodies 0.05 s, cart-pole 0.02 s, Gymnasium's 30 for the pendulum).
-RENDER_FPS = {
-    "cartpole": 50,
-    "pendulum": 30,
-    "half-cheetah": 20,
-    "half-cheetah-vel": 20,
-    "half-cheetah-dir": 20,
-    "ant": 20,
-    "ant-dir": 20,
-    "ant-goal": 20,
-}
+RENDER_FPS = {name: fps for name, _, fps, _ in ENV_TABLE}
 DEFAULT_RENDER_FPS = 20
 
 
@@ -77,8 +59,10 @@ def frame_array(frame: tuple[int, int, bytes]) -> np.ndarray:
 
 def gym_id(name: str) -> str:
     """The Gymnasium id of registry name ``name`` (``metarl/HalfCheetahMorph-v0``)."""
-    short = GYM_IDS.get(name) or "".join(p[:1].upper() + p[1:] for p in name.split("-"))
-    return f"metarl/{short}-v0"
+    for n, gid, _, _ in ENV_TABLE:
+        if n == name:
+            return gid
+    raise ValueError(f"invalid env name {name!r} (allowed: {', '.join(GYM_IDS)})")
 
 
 def _number_list(key: str, value: Any) -> list[float]:
@@ -183,7 +167,7 @@ class MetarlEnv(gym.Env):
     ``direction``, ``task``). The environment enforces its own time limit (``truncated``).
     """
 
-    #: ``rgb_array`` frames are drawn in Rust (``metarl_lab::render``, the pictures of the
+    #: ``rgb_array`` frames are drawn in Rust (``metarl_draw::render``, the pictures of the
     #: CLI); there is no window, so no ``human`` mode. ``render_fps`` is set per instance
     #: from :data:`RENDER_FPS`.
     metadata = {"render_modes": list(RENDER_MODES), "render_fps": DEFAULT_RENDER_FPS}

@@ -1,4 +1,4 @@
-"""Frames from Python: every environment draws an ``rgb_array`` frame (metarl_lab::render,
+"""Frames from Python: every environment draws an ``rgb_array`` frame (metarl_draw::render,
 the pictures of the CLI) of the documented shape and dtype, the frame follows the state,
 Gymnasium's checker accepts the render mode, and unsupported modes are refused clearly."""
 

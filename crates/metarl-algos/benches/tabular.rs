@@ -1,4 +1,6 @@
 //! Q-learning throughput: environment steps plus TD updates per second on Classic, one thread.
+// `criterion_group!` defines an undocumented public function.
+#![allow(missing_docs)]
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use metarl_algos::tabular::{ExplorationConfig, LearnerConfig, TabularAlgo, TabularLearner};

@@ -1,6 +1,8 @@
 //! The full TD3 update (both critics, the delayed actor, the targets; 256-256, batch 256,
 //! 17-D observations, 6-D actions) measured with criterion, single thread. Compare with the
 //! critic-only `td3_critic_update_256` of `cargo bench -p metarl-nn`.
+// `criterion_group!` defines an undocumented public function.
+#![allow(missing_docs)]
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use metarl_algos::td3::bench::Td3UpdateBench;

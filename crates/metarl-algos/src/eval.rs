@@ -1,7 +1,7 @@
 //! Evaluation of a fixed policy, shared by every learner: seeded episodes, undiscounted
 //! returns, success and length statistics.
 
-use crate::ppo::ActionBatch;
+use metarl_core::vec_env::ActionBatch;
 use metarl_core::{ActionRef, Env, Error, Result, derive_seed};
 use serde::{Deserialize, Serialize};
 

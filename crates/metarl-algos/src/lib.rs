@@ -6,6 +6,8 @@
 //! - [`mtppo`]: multi-task PPO (one PPO over a batch whose copies carry different tasks).
 //! - [`td3`]: Twin Delayed DDPG (CleanRL's `td3_continuous_action.py`) on one [`Env`], and its
 //!   update as public functions over explicit batches ([`td3::Td3Agent`]) for MQL.
+//! - [`learner`]: the [`Learner`] trait every `metarl train` learner implements and the
+//!   [`Algo`] enum that names them.
 //! - [`eval`]: seeded evaluation of a fixed policy, shared by every learner.
 //! - [`replay`]: uniform ring replay buffers, single- and multi-task, with exact checkpoints.
 //! - [`tabular`]: exact solvers (value and policy iteration) and tabular learners (Q-learning,
@@ -17,6 +19,7 @@
 
 pub mod dqn;
 pub mod eval;
+pub mod learner;
 pub mod mtppo;
 mod offpolicy;
 pub mod ppo;
@@ -24,20 +27,7 @@ pub mod replay;
 pub mod tabular;
 pub mod td3;
 
-/// FNV-1a hash of the bit patterns of a list of parameter vectors (equal for bit-identical
-/// parameters; reported in run summaries so two runs can be compared at a glance).
-pub fn fingerprint(vectors: &[&[f32]]) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for v in vectors {
-        for x in v.iter() {
-            for b in x.to_bits().to_le_bytes() {
-                h ^= u64::from(b);
-                h = h.wrapping_mul(0x0000_0100_0000_01b3);
-            }
-        }
-    }
-    h
-}
+pub use learner::{Algo, Learner};
 
 /// The error that stops training: a non-finite `quantity` at global step `step`.
 pub(crate) fn non_finite(quantity: impl Into<String>, step: u64) -> metarl_core::Error {

@@ -360,7 +360,7 @@ fn discrete_actions_use_a_categorical_policy() {
     let mut ppo = Ppo::new(small_config(), v.observation_space(), v.action_space(), 2).unwrap();
     let buf = ppo.collect(&mut v, 32).unwrap();
     assert!(
-        matches!(buf.actions, metarl_algos::ppo::ActionBatch::Discrete(ref a) if a.iter().all(|&x| x < 2))
+        matches!(buf.actions, metarl_core::vec_env::ActionBatch::Discrete(ref a) if a.iter().all(|&x| x < 2))
     );
     let st = ppo.update(&buf).unwrap();
     assert!(

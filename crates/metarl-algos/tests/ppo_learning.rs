@@ -2,7 +2,8 @@
 //! random initialisation with a fixed seed and a small budget. Each test prints the figures
 //! it reached (run with `--nocapture` to see them).
 
-use metarl_algos::ppo::{EvalStats, Ppo, PpoConfig};
+use metarl_algos::eval::EvalStats;
+use metarl_algos::ppo::{Ppo, PpoConfig};
 use metarl_core::vec_env::VecEnv;
 use metarl_envs::registry;
 

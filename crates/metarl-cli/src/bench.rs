@@ -148,7 +148,7 @@ fn bench_meta(
     seed: u64,
     set: &[String],
 ) -> Result<MetaReport> {
-    use metarl_lab::study_grasp::{Method, pretrain};
+    use metarl_lab::studies::grasp::{Method, pretrain};
     let m = Method::parse_meta(method)?;
     let config = crate::study::grasp_config(preset, set, Some(vec![seed]))?;
     let exec = metarl_meta::LocalExecutor::new(threads)
@@ -240,7 +240,7 @@ pub fn run(cmd: BenchCmd) -> Result<()> {
             seed,
             format,
         } => {
-            let mut layer = metarl_lab::config::Layer::new("--set");
+            let mut layer = metarl_records::config::Layer::new("--set");
             for s in &set {
                 layer.set_expr(s)?;
             }

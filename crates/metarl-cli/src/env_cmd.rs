@@ -82,10 +82,10 @@ pub fn run(args: EnvArgs) -> Result<()> {
 mod reach_render {
     use crate::{Format, print_json};
     use clap::Args;
-    use metarl_algos::ppo::ActionBatch;
+    use metarl_core::vec_env::ActionBatch;
     use metarl_core::{ActionRef, Env, Error, Result, derive_seed};
+    use metarl_draw::canvas::{Canvas, GifWriter};
     use metarl_envs::reach::{ReachConfig, ReachEnv};
-    use metarl_lab::draw::{Canvas, GifWriter};
     use std::path::PathBuf;
 
     #[derive(Args, Debug)]
@@ -121,7 +121,7 @@ mod reach_render {
     }
 
     pub fn run(a: RenderArgs) -> Result<()> {
-        let (config, mut policy) = metarl_lab::train::load_policy(&a.run)?;
+        let (config, mut policy) = metarl_lab::runs::train::load_policy(&a.run)?;
         if config.env_name()? != "reach" {
             return Err(Error::Usage(format!(
                 "{}: `env reach render` draws runs of the `reach` arm; this run trained `{}`",
@@ -143,7 +143,7 @@ mod reach_render {
         let max_steps = a.max_steps.unwrap_or(limit).min(limit);
         let mut obs = vec![0.0f32; env.observation_space().flat_dim()];
         env.reset(Some(derive_seed(a.seed, &[a.episode])), &mut obs)?;
-        let (width, height) = metarl_lab::render::REACH_SIZE;
+        let (width, height) = metarl_draw::render::REACH_SIZE;
         let mut gif = GifWriter::create(&a.out, width, height)?;
         let title = format!("episode {} (seed {})", a.episode, a.seed);
         gif.frame(&frame(&env, &title, "start"), DELAY_CS)?;
@@ -199,7 +199,7 @@ mod reach_render {
     const DELAY_CS: u16 = 5;
 
     fn frame(env: &ReachEnv, title: &str, status: &str) -> Canvas {
-        metarl_lab::render::reach(env, title, status)
+        metarl_draw::render::reach(env, title, status)
     }
 }
 
@@ -209,11 +209,11 @@ mod reach_render {
 mod mujoco_cmd {
     use crate::{Format, print_json};
     use clap::Subcommand;
-    use metarl_algos::ppo::ActionBatch;
+    use metarl_core::vec_env::ActionBatch;
     use metarl_core::{ActionRef, Env, Error, Result, Task, derive_seed};
+    use metarl_draw::canvas::{self, GifWriter};
+    use metarl_draw::render::{LocoView as View, loco_caption as caption};
     use metarl_envs::mujoco::{Kind, Locomotion, LocomotionConfig};
-    use metarl_lab::draw::{self, GifWriter};
-    use metarl_lab::render::{LocoView as View, loco_caption as caption};
     use std::path::PathBuf;
 
     #[derive(Subcommand, Debug)]
@@ -360,8 +360,8 @@ mod mujoco_cmd {
     /// The policy being played: a run's (memoryless) or a study cell's (MQL keeps the
     /// episode's history).
     enum Player {
-        Run(metarl_lab::train::RunPolicy),
-        Cell(metarl_lab::study_morphology::CellPolicy),
+        Run(metarl_lab::runs::train::RunPolicy),
+        Cell(metarl_lab::studies::morphology::CellPolicy),
     }
 
     impl Player {
@@ -388,7 +388,7 @@ mod mujoco_cmd {
     fn open(name: &str, source: &Source) -> Result<(Player, Locomotion, String)> {
         match source {
             Source::Run(run) => {
-                let (config, policy) = metarl_lab::train::load_policy(run)?;
+                let (config, policy) = metarl_lab::runs::train::load_policy(run)?;
                 let trained = config.env_name()?.to_string();
                 let kind = Kind::from_name(&trained).map_err(|_| {
                     Error::Usage(format!(
@@ -410,7 +410,7 @@ mod mujoco_cmd {
             }
             Source::Cell { study, cell, task } => {
                 let (config, t, mut policy, source) =
-                    metarl_lab::study_morphology::load_cell_policy(study, cell, *task)?;
+                    metarl_lab::studies::morphology::load_cell_policy(study, cell, *task)?;
                 check_body(name, &config.env, study)?;
                 // As the study's environments: its episode limit, the defaults otherwise.
                 let loco = LocomotionConfig {
@@ -493,7 +493,7 @@ mod mujoco_cmd {
             let caps = env.capsules();
             let mut c = view.draw(&caps, Some(env.qpos()[0]));
             caption(&mut c, &title);
-            c.text(12, 36, status, 1, draw::INK);
+            c.text(12, 36, status, 1, canvas::INK);
             c
         };
         gif.frame(&frame(&env, "start"), 10)?;

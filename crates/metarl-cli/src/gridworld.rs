@@ -4,8 +4,8 @@ use crate::{Format, print_json};
 use clap::{Args, Subcommand};
 use metarl_algos::tabular::SolveMethod;
 use metarl_core::{Error, Result};
-use metarl_lab::config::Layer;
-use metarl_lab::gridworld::{self as lab, LearnOptions, Resolved};
+use metarl_lab::runs::gridworld::{self as lab, LearnOptions, Resolved};
+use metarl_records::config::Layer;
 use std::path::PathBuf;
 
 #[derive(Subcommand, Debug)]

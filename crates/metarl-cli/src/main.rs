@@ -1,6 +1,7 @@
 //! `metarl`: the command-line front of the metarl laboratory.
 
 mod bench;
+#[cfg(feature = "demo")]
 mod demo;
 mod env_cmd;
 mod gridworld;
@@ -36,6 +37,7 @@ enum Command {
     /// Evaluate a run's checkpointed policy: `metarl eval --run DIR --episodes N`.
     Eval(train::EvalArgs),
     /// Interactive Q-learning in the browser: `metarl demo [--port P] [--host 127.0.0.1]`.
+    #[cfg(feature = "demo")]
     Demo(demo::DemoArgs),
     /// Benchmarks: env steps/s, network updates/s, meta-training wall time.
     ///
@@ -66,7 +68,11 @@ pub enum Format {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    if !matches!(cli.command, Command::Demo(_)) {
+    #[cfg(feature = "demo")]
+    let serving = matches!(cli.command, Command::Demo(_));
+    #[cfg(not(feature = "demo"))]
+    let serving = false;
+    if !serving {
         die_quietly_on_closed_stdout();
     }
     let result = match cli.command {
@@ -74,6 +80,7 @@ fn main() -> ExitCode {
         Command::Env(args) => env_cmd::run(args),
         Command::Train(args) => train::run(args),
         Command::Eval(args) => train::eval(args),
+        #[cfg(feature = "demo")]
         Command::Demo(args) => demo::run(args),
         Command::Bench(cmd) => bench::run(cmd),
         Command::Study(cmd) => study::run(cmd),
@@ -97,6 +104,15 @@ fn die_quietly_on_closed_stdout() {
     // SAFETY: `signal` with SIG_DFL installs no handler code; it runs before any thread starts.
     unsafe {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
+}
+
+/// `--threads`, defaulting to one per core.
+pub fn threads(t: Option<usize>) -> Result<usize, Error> {
+    match t {
+        Some(0) => Err(Error::invalid("--threads", 0, "at least 1")),
+        Some(t) => Ok(t),
+        None => Ok(std::thread::available_parallelism().map_or(1, |n| n.get())),
     }
 }
 

@@ -1,22 +1,22 @@
 //! `metarl meta-train`: Reptile, multi-headed Reptile or first-order MAML on the reach
-//! training targets (metarl_lab::meta_train). `--executor local` (the default) runs the inner
+//! training targets (metarl_lab::runs::meta_train). `--executor local` (the default) runs the inner
 //! loops on threads here; `--executor ray` hands the whole run to the Python driver
 //! (`python -m metarl.meta`, from the `metarl` package) with the same arguments, because the
 //! Ray client is Python. The interpreter is `$METARL_PYTHON`, else `.venv/bin/python` when
 //! it exists, else `python3`. `--resume RUN_DIR` continues a run from its
-//! `checkpoint.safetensors` (metarl_lab::meta_train::resume) on either executor.
+//! `checkpoint.safetensors` (metarl_lab::runs::meta_train::resume) on either executor.
 
 use crate::{Format, print_json};
 use clap::Args;
 use metarl_core::{Error, Result};
-use metarl_lab::config::Layer;
-use metarl_lab::meta_train::{self as lab, MetaTrainOptions};
+use metarl_lab::runs::meta_train::{self as lab, MetaTrainOptions};
+use metarl_records::config::Layer;
 use std::path::PathBuf;
 
 /// Arguments of `metarl meta-train`.
 #[derive(Args, Debug)]
 pub struct MetaTrainArgs {
-    /// Config file (TOML) with the keys of metarl_lab::meta_train::MetaTrainConfig.
+    /// Config file (TOML) with the keys of metarl_lab::runs::meta_train::MetaTrainConfig.
     #[arg(long)]
     config: Option<PathBuf>,
     /// Budget to start from: quick or smoke.

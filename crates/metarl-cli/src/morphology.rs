@@ -1,11 +1,11 @@
 //! `metarl study morphology`: MQL vs MT-PPO on leg-scaled MuJoCo bodies (seed 003).
 
-use crate::{Format, print_json};
+use crate::{Format, print_json, threads};
 use clap::Args;
 use metarl_core::validate::Validate;
 use metarl_core::{Error, Result};
-use metarl_lab::config::Layer;
-use metarl_lab::study_morphology::{self, MorphologyConfig, MorphologySummary, StudyOptions};
+use metarl_lab::studies::morphology::{self, MorphologyConfig, MorphologySummary, StudyOptions};
+use metarl_records::config::Layer;
 use std::path::PathBuf;
 
 /// Arguments of `metarl study morphology`.
@@ -96,7 +96,7 @@ pub fn run(a: MorphologyArgs) -> Result<()> {
                     .into(),
             ));
         }
-        let canvas = study_morphology::figure(dirs)?;
+        let canvas = morphology::figure(dirs)?;
         canvas.save_png(png)?;
         let out = serde_json::json!({
             "figure": png,
@@ -125,12 +125,12 @@ pub fn run(a: MorphologyArgs) -> Result<()> {
                     .into(),
             ));
         }
-        let cells = study_morphology::status(dir)?;
+        let cells = morphology::status(dir)?;
         return match a.format {
             Format::Json => print_json(&cells),
             Format::Text => {
                 print_status(&cells);
-                let board = dir.join(study_morphology::BOARD);
+                let board = dir.join(morphology::BOARD);
                 if board.is_dir() {
                     println!("curves: tensorboard --logdir {}", board.display());
                 }
@@ -138,7 +138,7 @@ pub fn run(a: MorphologyArgs) -> Result<()> {
             }
         };
     }
-    let threads = crate::study::threads(a.threads)?;
+    let threads = threads(a.threads)?;
     let new_study = study_flags(&a);
     let (config, out, resume) = match a.resume {
         Some(dir) => {
@@ -149,11 +149,11 @@ pub fn run(a: MorphologyArgs) -> Result<()> {
                         .into(),
                 ));
             }
-            (study_morphology::load_config(&dir)?, Some(dir), true)
+            (morphology::load_config(&dir)?, Some(dir), true)
         }
         None => (new_config(&a)?, a.out.clone(), false),
     };
-    let summary = study_morphology::run(
+    let summary = morphology::run(
         &config,
         &StudyOptions {
             resume,
@@ -183,7 +183,7 @@ fn new_config(a: &MorphologyArgs) -> Result<MorphologyConfig> {
         sets.set_expr(s)?;
     }
     layers.push(sets);
-    let mut config = study_morphology::resolve_config(
+    let mut config = morphology::resolve_config(
         &layers,
         a.env.as_deref(),
         a.experiment.as_deref(),
@@ -220,7 +220,7 @@ fn study_flags(a: &MorphologyArgs) -> bool {
         || a.out.is_some()
 }
 
-fn print_status(cells: &[study_morphology::CellStatus]) {
+fn print_status(cells: &[morphology::CellStatus]) {
     let num = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{v:.1}"));
     let time = |s: f64| {
         if s < 3600.0 {
@@ -262,7 +262,7 @@ fn print_summary(s: &MorphologySummary) {
     for r in &s.results {
         println!(
             "  {:<28} eval return {:>9.1} before, {:>9.1} final ({:.1} to {:.1}), {:>9.1} last quarter",
-            study_morphology::method_label(&r.method),
+            morphology::method_label(&r.method),
             r.initial_return,
             r.final_return,
             r.final_range.0,
@@ -275,7 +275,7 @@ fn print_summary(s: &MorphologySummary) {
 /// `metarl bench mql`.
 pub fn bench(env: &str, preset: &str, steps: u64, format: Format) -> Result<()> {
     let config = MorphologyConfig::preset(preset, env, "multitask")?;
-    let report = study_morphology::bench_mql_mujoco(&config, steps)?;
+    let report = morphology::bench_mql_mujoco(&config, steps)?;
     match format {
         Format::Json => print_json(&report),
         Format::Text => {

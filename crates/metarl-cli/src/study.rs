@@ -2,11 +2,11 @@
 //! folder: `reach-ppo` (PPO from random initialisation) and `grasp-reach` (the Team Grasp
 //! report's meta-learning comparison).
 
-use crate::{Format, print_json};
+use crate::{Format, print_json, threads};
 use clap::{Args, Subcommand};
-use metarl_core::{Error, Result};
-use metarl_lab::study_grasp::{self, GraspConfig, GraspSummary};
-use metarl_lab::study_reach::{self, StudyConfig, StudyOptions, StudySummary};
+use metarl_core::Result;
+use metarl_lab::studies::grasp::{self, GraspConfig, GraspSummary};
+use metarl_lab::studies::reach::{self, StudyConfig, StudyOptions, StudySummary};
 use std::path::PathBuf;
 
 /// The studies.
@@ -60,20 +60,11 @@ pub fn grasp_config(preset: &str, set: &[String], seeds: Option<Vec<u64>>) -> Re
     if let Some(seeds) = seeds {
         base.seeds = seeds;
     }
-    let mut layer = metarl_lab::config::Layer::new("--set");
+    let mut layer = metarl_records::config::Layer::new("--set");
     for s in set {
         layer.set_expr(s)?;
     }
-    metarl_lab::config::resolve(&base, &[layer])
-}
-
-/// `--threads`, defaulting to one per core.
-pub fn threads(t: Option<usize>) -> Result<usize> {
-    match t {
-        Some(0) => Err(Error::invalid("--threads", 0, "at least 1")),
-        Some(t) => Ok(t),
-        None => Ok(std::thread::available_parallelism().map_or(1, |n| n.get())),
-    }
+    metarl_records::config::resolve(&base, &[layer])
 }
 
 /// Arguments of `metarl study reach-ppo`.
@@ -117,7 +108,7 @@ pub fn run(cmd: StudyCmd) -> Result<()> {
 
 fn grasp_reach(a: GraspReachArgs) -> Result<()> {
     let config = grasp_config(&a.preset, &a.set, a.seed)?;
-    let summary = study_grasp::run(
+    let summary = grasp::run(
         &config,
         &StudyOptions {
             runs_root: a.runs,
@@ -183,15 +174,15 @@ fn reach_ppo(a: ReachPpoArgs) -> Result<()> {
     if let Some(seeds) = a.seeds {
         base.seeds = seeds;
     }
-    let mut layer = metarl_lab::config::Layer::new("--set");
+    let mut layer = metarl_records::config::Layer::new("--set");
     for s in &a.set {
         layer.set_expr(s)?;
     }
     // Resolving validates too (a custom target file's unreachable targets included), so bad
     // values stop here, before a run folder exists.
-    let config = metarl_lab::config::resolve(&base, &[layer])?;
+    let config = metarl_records::config::resolve(&base, &[layer])?;
     let threads = threads(a.threads)?;
-    let summary = study_reach::run(
+    let summary = reach::run(
         &config,
         &StudyOptions {
             runs_root: a.runs,

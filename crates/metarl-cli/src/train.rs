@@ -2,16 +2,18 @@
 
 use crate::{Format, print_json};
 use clap::Args;
+use metarl_algos::Algo;
 use metarl_core::{Error, Result};
-use metarl_lab::config::Layer;
-use metarl_lab::train::{self as lab, TrainOptions, TrainSummary};
+use metarl_lab::runs::train::{self as lab, TrainOptions, TrainSummary};
+use metarl_records::config::Layer;
 use std::path::PathBuf;
 
 /// Arguments of `metarl train`.
 #[derive(Args, Debug)]
 pub struct TrainArgs {
-    /// Learner: ppo, dqn or td3. Not needed with --resume.
-    algo: Option<String>,
+    /// Learner. Not needed with --resume.
+    #[arg(value_enum)]
+    algo: Option<Algo>,
     /// Environment (env.name): nav2d, pendulum, cartpole, reach, point3d, gridworld. DQN needs
     /// discrete actions (cartpole, gridworld), TD3 continuous ones.
     #[arg(long)]
@@ -96,7 +98,7 @@ fn layers(a: &TrainArgs) -> Result<Vec<Layer>> {
     out.push(sets);
     let mut flags = Layer::new("flags");
     if let Some(v) = &a.algo {
-        flags.set("algo", v.clone().into())?;
+        flags.set("algo", v.name().into())?;
     }
     if let Some(v) = a.seed {
         flags.set("seed", int(v, "--seed")?)?;

@@ -191,8 +191,8 @@ fn learn_writes_a_complete_run_folder_and_pictures() {
         cfg.contains("episodes = 3000") && cfg.contains("seed = 3") && cfg.contains("[env]"),
         "{cfg}"
     );
-    let ev = metarl_lab::tensorboard::find_event_file(&run).expect("event file");
-    let events = metarl_lab::tensorboard::read_events(&ev).unwrap();
+    let ev = metarl_records::tensorboard::find_event_file(&run).expect("event file");
+    let events = metarl_records::tensorboard::read_events(&ev).unwrap();
     let returns: Vec<_> = events
         .scalars
         .iter()
@@ -265,8 +265,8 @@ fn the_gif_shows_q_triangles_greedy_arrows_and_the_episode_counter() {
     let (width, frames) = gif_frames(&d.join("q.gif"));
     assert!(frames.len() >= 30, "{} frames", frames.len());
     let (first, last) = (&frames[0], frames.last().unwrap());
-    // Layout of metarl_lab::gridworld::draw_q_table: 64-pixel cells under a 26-pixel header,
-    // centred; palette indices are metarl_lab::draw's (0..=200 the diverging scale, 100 zero).
+    // Layout of metarl_lab::runs::gridworld::draw_q_table: 64-pixel cells under a 26-pixel header,
+    // centred; palette indices are metarl_draw::canvas's (0..=200 the diverging scale, 100 zero).
     let (cell, header) = (64usize, 26usize);
     let x_off = (width - 4 * cell) / 2;
     let px = |f: &[u8], r: usize, c: usize, dx: usize, dy: usize| {
@@ -285,7 +285,7 @@ fn the_gif_shows_q_triangles_greedy_arrows_and_the_episode_counter() {
         (2, 2),
         (2, 3),
     ];
-    use metarl_lab::draw::{GOAL, INK, PIT, SCALE_MID, WALL};
+    use metarl_draw::canvas::{GOAL, INK, PIT, SCALE_MID, WALL};
     for &(r, c) in &open {
         for (a, &(dx, dy)) in inside.iter().enumerate() {
             assert_eq!(

@@ -1,7 +1,7 @@
 //! `metarl meta-train --resume` end to end: resuming a finished run reproduces its theta and
 //! summary, the checkpoint is a safetensors file, and bad resume input (missing folder, other
 //! flags, an edited config, a damaged checkpoint) exits with a message naming the problem.
-//! (Interrupted runs resuming to bit-identical theta: metarl_lab::meta_train's tests.)
+//! (Interrupted runs resuming to bit-identical theta: metarl_lab::runs::meta_train's tests.)
 
 use std::path::PathBuf;
 use std::process::Command;

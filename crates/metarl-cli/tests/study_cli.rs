@@ -27,10 +27,10 @@ fn ok_json(out: std::process::Output) -> serde_json::Value {
 
 /// Width and height from a PNG's signature and IHDR chunk.
 /// The one event file of the TensorBoard run `dir`.
-fn board(dir: &Path) -> metarl_lab::tensorboard::EventFile {
-    let ev = metarl_lab::tensorboard::find_event_file(dir)
+fn board(dir: &Path) -> metarl_records::tensorboard::EventFile {
+    let ev = metarl_records::tensorboard::find_event_file(dir)
         .unwrap_or_else(|| panic!("no event file in {}", dir.display()));
-    metarl_lab::tensorboard::read_events(&ev).unwrap()
+    metarl_records::tensorboard::read_events(&ev).unwrap()
 }
 
 /// curve.csv's per-seed columns (after `skip` leading columns and the 5 aggregate ones) of the

@@ -47,8 +47,9 @@ pub struct Step {
     pub info: StepInfo,
 }
 
-/// An environment: a value that holds its current [`Task`] and state.
-pub trait Env: Send {
+/// An environment: a value that holds its current [`Task`] and state. (`Any`, so code that
+/// built one by name, such as the renderer, can reach its concrete type.)
+pub trait Env: std::any::Any + Send {
     /// Stable name, as used on the command line (`nav2d`, `reach`, `classic`, ...).
     fn name(&self) -> &str;
 

@@ -20,6 +20,34 @@ pub enum Actions<'a> {
     Continuous(&'a [f32]),
 }
 
+/// An owned batch of actions, one row per copy or sample: what a policy returns and what
+/// rollout buffers store. [`ActionBatch::as_actions`] lends it to [`VecEnv::step`].
+#[derive(Clone, Debug, PartialEq)]
+pub enum ActionBatch {
+    /// `rows * act_dim` values, row-major.
+    Continuous(Vec<f32>),
+    /// One index per row.
+    Discrete(Vec<usize>),
+}
+
+impl ActionBatch {
+    /// Number of values per row (`act_dim` for continuous, 1 for discrete).
+    pub fn width(&self, rows: usize) -> usize {
+        match self {
+            ActionBatch::Continuous(a) => a.len() / rows.max(1),
+            ActionBatch::Discrete(_) => 1,
+        }
+    }
+
+    /// The batch as borrowed [`Actions`].
+    pub fn as_actions(&self) -> Actions<'_> {
+        match self {
+            ActionBatch::Continuous(a) => Actions::Continuous(a),
+            ActionBatch::Discrete(a) => Actions::Discrete(a),
+        }
+    }
+}
+
 /// One finished episode of one copy.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct EpisodeStats {

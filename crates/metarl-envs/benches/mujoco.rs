@@ -10,6 +10,8 @@
 //! VecEnv's 2-thread speed-up on a body can only be judged against that body's ceiling: on a VM
 //! the two vCPUs may share a physical core, and MuJoCo's dense floating-point code may suffer
 //! more from a busy sibling than the pendulum's short dependency chains.
+// `criterion_group!` defines an undocumented public function.
+#![allow(missing_docs)]
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use metarl_core::rng::{rng_from, unit_f64};

@@ -1,5 +1,7 @@
 //! Single-thread step throughput of the `reach` and `point3d` environments with random actions.
 //! The target: at least 200,000 `reach` steps per second.
+// `criterion_group!` defines an undocumented public function.
+#![allow(missing_docs)]
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use metarl_core::rng::{rng_from, unit_f64};

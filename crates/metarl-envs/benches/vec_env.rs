@@ -11,6 +11,8 @@
 //! their share of the 16 heavy pendulums for a whole timing batch with no synchronisation at
 //! all. A VecEnv's 2-thread speed-up can only be judged against that figure (on a VM the two
 //! vCPUs may share a physical core or be preempted).
+// `criterion_group!` defines an undocumented public function.
+#![allow(missing_docs)]
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use metarl_core::rng::{rng_from, unit_f64};

@@ -4,7 +4,7 @@
 //! mid-cell and resumed writes the files of an uninterrupted one.
 
 use metarl_core::{ActionRef, Env, Result, Task, derive_seed};
-use metarl_lab::study_morphology::{self, MorphologyConfig, StudyOptions, TaskSplit};
+use metarl_lab::studies::morphology::{self, MorphologyConfig, StudyOptions, TaskSplit};
 use std::path::{Path, PathBuf};
 
 fn tmp(tag: &str) -> PathBuf {
@@ -45,9 +45,9 @@ fn mtppo_learns_in_the_study_and_results_do_not_depend_on_threads() {
     c.mtppo.task_id = true;
     let split = TaskSplit::multitask(vec![goal(0.4, 0.3), goal(-0.3, 0.4)]);
     let a = tmp("a");
-    let s1 = study_morphology::run_with(&c, &split, &nav, &opts(&a, 1)).unwrap();
+    let s1 = morphology::run_with(&c, &split, &nav, &opts(&a, 1)).unwrap();
     let b = tmp("b");
-    let s2 = study_morphology::run_with(&c, &split, &nav, &opts(&b, 2)).unwrap();
+    let s2 = morphology::run_with(&c, &split, &nav, &opts(&b, 2)).unwrap();
     for (x, y) in s1.jobs.iter().zip(&s2.jobs) {
         // Compared as JSON: the first point's training return is NaN (no episodes yet).
         assert_eq!(
@@ -144,14 +144,14 @@ fn a_cell_killed_before_its_first_checkpoint_shows_as_started_and_starts_over() 
     c.total_steps = 768;
     let split = TaskSplit::zeroshot(vec![goal(0.4, 0.3), goal(-0.3, 0.4)], goal(0.1, 0.5));
     let full = tmp("first-full");
-    study_morphology::run_with(&c, &split, &nav, &opts(&full, 1)).unwrap();
+    morphology::run_with(&c, &split, &nav, &opts(&full, 1)).unwrap();
     // The first checkpoint comes at 384 steps: stop both cells well before it.
     let cut = tmp("first-cut");
     let mut o = opts(&cut, 1);
     o.stop_after = Some(100);
-    study_morphology::run_with(&c, &split, &nav, &o).unwrap_err();
+    morphology::run_with(&c, &split, &nav, &o).unwrap_err();
     assert!(!cut.join("cells/mql-seed1.safetensors").exists());
-    let st = study_morphology::status(&cut).unwrap();
+    let st = morphology::status(&cut).unwrap();
     assert_eq!(st.len(), 2);
     for c in &st {
         assert_eq!(c.state, "started", "{c:?}");
@@ -163,10 +163,10 @@ fn a_cell_killed_before_its_first_checkpoint_shows_as_started_and_starts_over() 
     }
     o.resume = true;
     o.stop_after = None;
-    study_morphology::run_with(&c, &split, &nav, &o).unwrap();
+    morphology::run_with(&c, &split, &nav, &o).unwrap();
     assert_same_study(&full, &cut);
     assert!(
-        study_morphology::status(&cut)
+        morphology::status(&cut)
             .unwrap()
             .iter()
             .all(|c| c.state == "done")
@@ -180,24 +180,24 @@ fn a_study_killed_mid_cell_resumes_to_the_same_files() {
     c.total_steps = 1152;
     let split = TaskSplit::zeroshot(vec![goal(0.4, 0.3), goal(-0.3, 0.4)], goal(0.1, 0.5));
     let full = tmp("full");
-    let full_summary = study_morphology::run_with(&c, &split, &nav, &opts(&full, 2)).unwrap();
+    let full_summary = morphology::run_with(&c, &split, &nav, &opts(&full, 2)).unwrap();
     // Cells checkpoint at 384 and 768 steps: stop (as if killed) between checkpoints, twice.
     let cut = tmp("cut");
     let mut o = opts(&cut, 2);
     o.stop_after = Some(500);
-    let e = study_morphology::run_with(&c, &split, &nav, &o).unwrap_err();
+    let e = morphology::run_with(&c, &split, &nav, &o).unwrap_err();
     assert!(e.to_string().contains("--resume"), "{e}");
     assert!(cut.join("cells/mql-seed1.safetensors").is_file());
     assert!(!cut.join("summary.json").exists());
     // A running cell plays its learner as of its last checkpoint (384 steps).
     for cell in ["mtppo-seed1", "mql-seed1"] {
         let (_, mut policy, source) =
-            study_morphology::load_cell_policy_with(&cut, cell, &split, &nav, 0).unwrap();
+            morphology::load_cell_policy_with(&cut, cell, &split, &nav, 0).unwrap();
         assert_eq!((source.finished, source.env_steps), (false, 384), "{cell}");
         assert_eq!(policy.act(&[0.0; 2]).unwrap().len(), 2, "{cell}");
     }
     // `--status` reads where the cells stand from their checkpoints' headers.
-    let st = study_morphology::status(&cut).unwrap();
+    let st = morphology::status(&cut).unwrap();
     let cells: Vec<&str> = st.iter().map(|c| c.cell.as_str()).collect();
     assert_eq!(
         cells,
@@ -222,7 +222,7 @@ fn a_study_killed_mid_cell_resumes_to_the_same_files() {
     }
     // The figure of the running study draws its cells' curves as far as their checkpoints:
     // exactly the uninterrupted study's curves up to 384 steps, both seeds of every method.
-    let so_far: Vec<study_morphology::JobCurve> = full_summary
+    let so_far: Vec<morphology::JobCurve> = full_summary
         .jobs
         .iter()
         .map(|j| {
@@ -231,7 +231,7 @@ fn a_study_killed_mid_cell_resumes_to_the_same_files() {
             j
         })
         .collect();
-    let chart = study_morphology::interim_plot(&c, &so_far);
+    let chart = morphology::interim_plot(&c, &so_far);
     assert_eq!(chart.series.len(), 3);
     for s in &chart.series {
         assert_eq!(s.x, [0.0, 384.0], "{}", s.name);
@@ -245,30 +245,30 @@ fn a_study_killed_mid_cell_resumes_to_the_same_files() {
         chart.x_label
     );
     let want = chart.render().unwrap();
-    let fig = study_morphology::figure(std::slice::from_ref(&cut)).unwrap();
+    let fig = morphology::figure(std::slice::from_ref(&cut)).unwrap();
     assert_eq!((fig.width, fig.height), (want.width, want.height));
     assert!(
         fig.pixels == want.pixels,
         "the running study's figure differs"
     );
     // Starting it again instead of resuming is refused with the way out.
-    let e = study_morphology::run_with(&c, &split, &nav, &opts(&cut, 1)).unwrap_err();
+    let e = morphology::run_with(&c, &split, &nav, &opts(&cut, 1)).unwrap_err();
     assert!(e.to_string().contains("--resume"), "{e}");
     o.resume = true;
     o.stop_after = Some(900);
-    study_morphology::run_with(&c, &split, &nav, &o).unwrap_err();
+    morphology::run_with(&c, &split, &nav, &o).unwrap_err();
     // A resumed study keeps its config.
     let mut other = c.clone();
     other.total_steps = 2000;
-    let e = study_morphology::run_with(&other, &split, &nav, &o).unwrap_err();
+    let e = morphology::run_with(&other, &split, &nav, &o).unwrap_err();
     assert!(e.to_string().contains("another configuration"), "{e}");
     // The rest on another thread count.
     o.stop_after = None;
     o.threads = 1;
-    let summary = study_morphology::run_with(&c, &split, &nav, &o).unwrap();
+    let summary = morphology::run_with(&c, &split, &nav, &o).unwrap();
     assert_same_study(&full, &cut);
     // Finished, every cell reports its curves' last evaluation.
-    let st = study_morphology::status(&cut).unwrap();
+    let st = morphology::status(&cut).unwrap();
     for job in &summary.jobs {
         let family = if job.method == "mtppo" {
             "mtppo"
@@ -292,7 +292,7 @@ fn a_study_killed_mid_cell_resumes_to_the_same_files() {
     // only rewrites its files.
     assert!(cut.join("cells/mtppo-seed2.json").is_file());
     assert!(!cut.join("cells/mql-seed1.safetensors").exists());
-    study_morphology::run_with(&c, &split, &nav, &o).unwrap();
+    morphology::run_with(&c, &split, &nav, &o).unwrap();
     assert_same_study(&full, &cut);
     // Every finished cell kept its trained policy, and it plays the episode of the study's
     // last evaluation to the same return, whether the cell was killed twice or not.
@@ -305,7 +305,7 @@ fn a_study_killed_mid_cell_resumes_to_the_same_files() {
         let cell = format!("{family}-seed{}", job.seed);
         for dir in [&full, &cut] {
             let (_, mut policy, source) =
-                study_morphology::load_cell_policy_with(dir, &cell, &split, &nav, 0).unwrap();
+                morphology::load_cell_policy_with(dir, &cell, &split, &nav, 0).unwrap();
             assert_eq!(policy.family(), family);
             assert!(source.finished);
             assert_eq!(source.env_steps, job.points.last().unwrap().env_steps);
@@ -332,7 +332,7 @@ fn a_study_killed_mid_cell_resumes_to_the_same_files() {
             assert_eq!(ret, want, "{} in {}", job.method, dir.display());
         }
     }
-    let e = study_morphology::load_cell_policy_with(&cut, "mql-seed9", &split, &nav, 0)
+    let e = morphology::load_cell_policy_with(&cut, "mql-seed9", &split, &nav, 0)
         .err()
         .unwrap();
     assert!(
@@ -340,12 +340,12 @@ fn a_study_killed_mid_cell_resumes_to_the_same_files() {
             .contains("mtppo-seed1, mtppo-seed2, mql-seed1"),
         "{e}"
     );
-    let e = study_morphology::load_cell_policy_with(&cut, "mql-seed1", &split, &nav, 1)
+    let e = morphology::load_cell_policy_with(&cut, "mql-seed1", &split, &nav, 1)
         .err()
         .unwrap();
     assert!(e.to_string().contains("--task"), "{e}");
     assert_eq!(
-        study_morphology::load_config(&cut).unwrap(),
+        morphology::load_config(&cut).unwrap(),
         c,
         "config.toml round trip"
     );
@@ -354,20 +354,20 @@ fn a_study_killed_mid_cell_resumes_to_the_same_files() {
 }
 
 /// The one event file in `dir/tb/<run>`.
-fn board(dir: &Path, run: &str) -> metarl_lab::tensorboard::EventFile {
+fn board(dir: &Path, run: &str) -> metarl_records::tensorboard::EventFile {
     let d = dir.join("tb").join(run);
     let files: Vec<PathBuf> = std::fs::read_dir(&d)
         .unwrap()
         .map(|e| e.unwrap().path())
         .collect();
     assert_eq!(files.len(), 1, "{files:?}");
-    let ev = metarl_lab::tensorboard::read_events(&files[0]).unwrap();
+    let ev = metarl_records::tensorboard::read_events(&files[0]).unwrap();
     assert_eq!(ev.file_version.as_deref(), Some("brain.Event:2"));
     ev
 }
 
 /// Every scalar but its wall time.
-fn values(ev: &metarl_lab::tensorboard::EventFile) -> Vec<(String, i64, f32)> {
+fn values(ev: &metarl_records::tensorboard::EventFile) -> Vec<(String, i64, f32)> {
     ev.scalars
         .iter()
         .map(|s| (s.tag.clone(), s.step, s.value))
@@ -382,12 +382,12 @@ fn tensorboard_runs_follow_the_curves_through_kills_and_resumes() {
     let split = TaskSplit::zeroshot(vec![goal(0.4, 0.3), goal(-0.3, 0.4)], goal(0.1, 0.5));
     let runs = ["mtppo-seed1", "mql-seed1", "td3-context-seed1"];
     let full = tmp("tb-full");
-    let s = study_morphology::run_with(&c, &split, &nav, &opts(&full, 2)).unwrap();
+    let s = morphology::run_with(&c, &split, &nav, &opts(&full, 2)).unwrap();
     assert_eq!(s.jobs.len(), runs.len());
     for job in &s.jobs {
         let run = format!("{}-seed{}", job.method, job.seed);
         let b = board(&full, &run);
-        let at = |f: fn(&study_morphology::EvalPoint) -> f64| -> Vec<(i64, f32)> {
+        let at = |f: fn(&morphology::EvalPoint) -> f64| -> Vec<(i64, f32)> {
             job.points
                 .iter()
                 .filter(|p| f(p).is_finite())
@@ -429,7 +429,7 @@ fn tensorboard_runs_follow_the_curves_through_kills_and_resumes() {
     let mut o = opts(&cut, 2);
     o.checkpoint_every = 2;
     o.stop_after = Some(900);
-    study_morphology::run_with(&c, &split, &nav, &o).unwrap_err();
+    morphology::run_with(&c, &split, &nav, &o).unwrap_err();
     for run in runs {
         let steps: Vec<i64> = board(&cut, run)
             .series("eval/return")
@@ -444,7 +444,7 @@ fn tensorboard_runs_follow_the_curves_through_kills_and_resumes() {
     }
     o.resume = true;
     o.stop_after = None;
-    study_morphology::run_with(&c, &split, &nav, &o).unwrap();
+    morphology::run_with(&c, &split, &nav, &o).unwrap();
     for run in runs {
         assert_eq!(
             values(&board(&cut, run)),
@@ -456,7 +456,7 @@ fn tensorboard_runs_follow_the_curves_through_kills_and_resumes() {
     std::fs::remove_dir_all(full.join("tb")).unwrap();
     let mut o = opts(&full, 1);
     o.resume = true;
-    study_morphology::run_with(&c, &split, &nav, &o).unwrap();
+    morphology::run_with(&c, &split, &nav, &o).unwrap();
     for run in runs {
         assert_eq!(
             values(&board(&full, run)),
@@ -479,7 +479,7 @@ fn configs_are_checked_before_work() {
     let mut c = MorphologyConfig::preset("tiny", "ant", "zeroshot").unwrap();
     c.mtppo.task_id = true;
     let d = tmp("bad");
-    let e = study_morphology::run_with(
+    let e = morphology::run_with(
         &c,
         &TaskSplit::zeroshot(vec![goal(0.1, 0.1)], goal(0.2, 0.2)),
         &nav,
@@ -492,9 +492,9 @@ fn configs_are_checked_before_work() {
     c.methods = vec!["sac".into()];
     use metarl_core::validate::Validate;
     assert!(c.validate().unwrap_err().to_string().contains("sac"));
-    for p in study_morphology::PRESETS {
-        for env in study_morphology::ENVS {
-            for x in study_morphology::EXPERIMENTS {
+    for p in morphology::PRESETS {
+        for env in morphology::ENVS {
+            for x in morphology::EXPERIMENTS {
                 MorphologyConfig::preset(p, env, x)
                     .unwrap()
                     .validate()
@@ -510,7 +510,7 @@ fn tiny_zeroshot_on_the_cheetah_runs_on_the_seed_variants() {
     use metarl_envs::mujoco::{BodyKind, tasks::zero_shot_split};
     let c = MorphologyConfig::preset("tiny", "half-cheetah", "zeroshot").unwrap();
     let d = tmp("cheetah");
-    let s = study_morphology::run(&c, &opts(&d, 2)).unwrap();
+    let s = morphology::run(&c, &opts(&d, 2)).unwrap();
     let (train, held) = zero_shot_split(BodyKind::HalfCheetah);
     assert_eq!(s.split.train, train);
     assert_eq!(s.split.eval, vec![held]);
@@ -540,8 +540,8 @@ fn tiny_zeroshot_on_the_cheetah_runs_on_the_seed_variants() {
     assert!(d.join("return_vs_steps.png").exists());
     // The combined figure redraws each study's panel from its summary.json: the same pixels as
     // the study's own figure, once per study, side by side.
-    let panel = study_morphology::plot(&c, &s.curves).render().unwrap();
-    let fig = study_morphology::figure(&[d.clone(), d.clone()]).unwrap();
+    let panel = morphology::plot(&c, &s.curves).render().unwrap();
+    let fig = morphology::figure(&[d.clone(), d.clone()]).unwrap();
     assert_eq!((fig.width, fig.height), (2 * panel.width, panel.height));
     for y in 0..panel.height {
         let row = &panel.pixels[y * panel.width..(y + 1) * panel.width];
@@ -555,13 +555,13 @@ fn tiny_zeroshot_on_the_cheetah_runs_on_the_seed_variants() {
 fn the_mql_bench_counts_its_steps_and_fingerprints_the_result() {
     let c = MorphologyConfig::preset("tiny", "half-cheetah", "multitask").unwrap();
     let split = TaskSplit::multitask(vec![goal(0.4, 0.3), goal(-0.3, 0.4), goal(0.1, 0.5)]);
-    let a = study_morphology::bench_mql(&c, &split, &nav, 60).unwrap();
+    let a = morphology::bench_mql(&c, &split, &nav, 60).unwrap();
     assert_eq!(a.steps, 60);
     assert!(a.steps_per_second > 0.0 && a.updates_per_second > 0.0);
     assert_eq!(a.params_fingerprint.len(), 16);
     // Same settings, same bits: what a faster kernel is checked against.
-    let b = study_morphology::bench_mql(&c, &split, &nav, 60).unwrap();
+    let b = morphology::bench_mql(&c, &split, &nav, 60).unwrap();
     assert_eq!(a.params_fingerprint, b.params_fingerprint);
-    let longer = study_morphology::bench_mql(&c, &split, &nav, 61).unwrap();
+    let longer = morphology::bench_mql(&c, &split, &nav, 61).unwrap();
     assert_ne!(a.params_fingerprint, longer.params_fingerprint);
 }

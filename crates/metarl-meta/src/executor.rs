@@ -1,7 +1,8 @@
 //! Executors map [`Job`]s to [`JobResult`]s. Results come back in job order and depend only on
 //! the jobs, never on how many workers ran them or in which order they finished.
 
-use crate::job::{Job, JobResult};
+use crate::inner_loop::JobResult;
+use crate::job::Job;
 use metarl_core::{Error, Result};
 use serde::{Deserialize, Serialize};
 use std::sync::atomic::{AtomicUsize, Ordering};

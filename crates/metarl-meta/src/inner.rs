@@ -4,7 +4,9 @@
 //! only see [`MetaParams`] and [`JobResult`]s, so a different inner learner is a new
 //! [`InnerLearner`] and a new [`crate::job::InnerConfig`] variant, with no change to them.
 
-use crate::job::{Counts, EnvSpec, Gradient, IterationStats, Job, JobOutput, JobResult};
+use crate::inner_loop::{
+    Counts, EnvSpec, Gradient, InnerLearner, IterationStats, JobOutput, JobResult, Work,
+};
 use crate::params::MetaParams;
 use metarl_algos::ppo::{Ppo, PpoConfig};
 use metarl_core::validate::Validate;
@@ -14,16 +16,6 @@ use serde::{Deserialize, Serialize};
 
 /// Seed coordinates under a job's seed (the PPO learner itself uses the job seed directly).
 const STREAM_EVAL: u64 = 100;
-
-/// An inner learner: runs a [`Job`] to completion.
-pub trait InnerLearner: Send + Sync {
-    /// Runs the job's inner loop (the job's `config` selects this learner).
-    fn run(&self, job: &Job) -> Result<JobResult>;
-
-    /// A random initialisation drawn from `seed`: the common starting theta of every method in
-    /// a fair comparison.
-    fn initial_params(&self, seed: u64) -> Result<MetaParams>;
-}
 
 /// PPO as the inner learner: `num_envs` copies of `env`, every copy on the job's task.
 ///
@@ -89,7 +81,7 @@ fn iteration_stats(buf: &metarl_algos::ppo::RolloutBuffer) -> IterationStats {
 }
 
 impl InnerLearner for PpoInner {
-    fn run(&self, job: &Job) -> Result<JobResult> {
+    fn run(&self, job: &Work<'_>) -> Result<JobResult> {
         if job.output == JobOutput::SecondOrderGradient {
             return Err(Error::invalid(
                 "job output",
@@ -98,7 +90,7 @@ impl InnerLearner for PpoInner {
                  is not differentiated through); ppo supports params, gradient-after, curve",
             ));
         }
-        let (mut ppo, mut env) = self.start(&job.params, &job.task, job.seed)?;
+        let (mut ppo, mut env) = self.start(job.params, job.task, job.seed)?;
         let steps = self.ppo.num_steps;
         let mut counts = Counts {
             jobs: 1,
@@ -112,7 +104,7 @@ impl InnerLearner for PpoInner {
                     return Err(Error::invalid("evaluation episodes", 0, "at least 1"));
                 }
                 let mut e = self.env.make()?;
-                e.set_task(&job.task)?;
+                e.set_task(job.task)?;
                 Some((e, episodes))
             }
             _ => None,
@@ -178,24 +170,4 @@ impl InnerLearner for PpoInner {
         )?;
         Ok(MetaParams::from_ppo(&ppo))
     }
-}
-
-/// Adapts `params` to `task` with `budget` iterations of the inner learner `config`, seeded
-/// by `seed`: the meta-learner's basic operation, as a plain function.
-pub fn adapt(
-    config: &crate::job::InnerConfig,
-    params: &MetaParams,
-    task: &Task,
-    budget: usize,
-    seed: u64,
-) -> Result<JobResult> {
-    Job {
-        params: params.clone(),
-        task: task.clone(),
-        config: config.clone(),
-        budget,
-        output: JobOutput::Params,
-        seed,
-    }
-    .run()
 }

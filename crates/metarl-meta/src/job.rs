@@ -1,37 +1,17 @@
 //! Inner loops as pure jobs: everything an inner loop needs is in a serialisable [`Job`], and
 //! [`Job::run`] is a function of it alone, so the same job gives the same [`JobResult`] bytes
 //! on any thread, in any process, on any machine running the same build.
+//!
+//! A job names its inner learner ([`InnerConfig`]); the learners implement
+//! [`InnerLearner`] over the vocabulary of
+//! [`crate::inner_loop`].
 
-use crate::inner::{InnerLearner, PpoInner};
+use crate::inner::PpoInner;
+use crate::inner_loop::{InnerLearner, JobOutput, JobResult, Work};
 use crate::params::MetaParams;
 use crate::pg::PgInner;
 use metarl_core::{Result, Task};
 use serde::{Deserialize, Serialize};
-
-/// An environment by registry name and options (`metarl_envs::registry::make`).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct EnvSpec {
-    /// Registry name (`point3d`, `reach`, `nav2d`, ...).
-    pub name: String,
-    /// The `[env]` options, without `name`.
-    #[serde(default)]
-    pub options: toml::Table,
-}
-
-impl EnvSpec {
-    /// An environment with default options.
-    pub fn named(name: &str) -> Self {
-        EnvSpec {
-            name: name.into(),
-            options: toml::Table::new(),
-        }
-    }
-
-    /// Builds one copy of the environment.
-    pub fn make(&self) -> Result<Box<dyn metarl_core::Env>> {
-        metarl_envs::registry::make(&self.name, &self.options)
-    }
-}
 
 /// The inner learner and its settings. One variant per inner learner; a new learner is a new
 /// variant plus an [`InnerLearner`] implementation.
@@ -54,26 +34,6 @@ impl InnerConfig {
     }
 }
 
-/// What a job returns besides its statistics.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum JobOutput {
-    /// The adapted parameters phi (Reptile).
-    Params,
-    /// The inner learner's loss gradient on fresh data collected at phi (first-order MAML).
-    GradientAfter,
-    /// The gradient of the loss on fresh data collected at phi with respect to *theta*, through
-    /// the inner steps with exact Hessian-vector products (second-order MAML; the `pg` inner
-    /// learner only).
-    SecondOrderGradient,
-    /// Only statistics, with the deterministic policy evaluated before training and after
-    /// every iteration (fine-tuning curves).
-    Curve {
-        /// Evaluation episodes per point of the curve.
-        episodes: usize,
-    },
-}
-
 /// One inner loop: adapt `params` to `task` for `budget` iterations of the inner learner, with
 /// every random stream derived from `seed`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -92,84 +52,35 @@ pub struct Job {
     pub seed: u64,
 }
 
-/// A gradient with the same layout as [`MetaParams`]' parameters.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Gradient {
-    /// Policy part.
-    pub policy: Vec<f32>,
-    /// Value part.
-    pub value: Vec<f32>,
-}
-
-/// Per-iteration figures of an inner loop.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct IterationStats {
-    /// Mean return of the training episodes that finished during this iteration's rollout
-    /// (`None` when none did).
-    pub mean_return: Option<f64>,
-    /// Fraction of those episodes that succeeded.
-    pub success_rate: Option<f64>,
-    /// Episodes finished.
-    pub episodes: usize,
-}
-
-/// Counts of work done, kept per method so comparisons are fair (the report's rule).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
-pub struct Counts {
-    /// Environment steps (transitions collected).
-    pub env_steps: u64,
-    /// Optimiser steps of inner learners (PPO minibatch updates).
-    pub inner_gradient_steps: u64,
-    /// Gradients computed without an inner optimiser step (MAML's outer gradients).
-    pub gradient_evaluations: u64,
-    /// Hessian-vector products (second-order MAML: one per inner step per task).
-    #[serde(default)]
-    pub hessian_vector_products: u64,
-    /// Outer (meta) updates of theta.
-    pub outer_steps: u64,
-    /// Inner loops run.
-    pub jobs: u64,
-}
-
-impl Counts {
-    /// Adds `other` to `self`.
-    pub fn add(&mut self, other: &Counts) {
-        self.env_steps += other.env_steps;
-        self.inner_gradient_steps += other.inner_gradient_steps;
-        self.gradient_evaluations += other.gradient_evaluations;
-        self.hessian_vector_products += other.hessian_vector_products;
-        self.outer_steps += other.outer_steps;
-        self.jobs += other.jobs;
-    }
-}
-
-/// What a job produced.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct JobResult {
-    /// Phi, with the normaliser statistics after adaptation (always set; Reptile reads the
-    /// parameters, MAML the statistics).
-    pub params: MetaParams,
-    /// The outer gradient, for [`JobOutput::GradientAfter`] and
-    /// [`JobOutput::SecondOrderGradient`].
-    pub gradient: Option<Gradient>,
-    /// One entry per inner iteration.
-    pub iterations: Vec<IterationStats>,
-    /// The episodes of the outer rollout at phi, for the gradient outputs (MAML's
-    /// post-adaptation return).
-    #[serde(default)]
-    pub after: Option<IterationStats>,
-    /// Evaluated success rate before training and after each iteration, for
-    /// [`JobOutput::Curve`].
-    pub eval_success: Vec<f64>,
-    /// Evaluated mean return at the same points.
-    pub eval_return: Vec<f64>,
-    /// Work done.
-    pub counts: Counts,
-}
-
 impl Job {
     /// Runs the inner loop on the calling thread.
     pub fn run(&self) -> Result<JobResult> {
-        self.config.learner().run(self)
+        self.config.learner().run(&Work {
+            params: &self.params,
+            task: &self.task,
+            budget: self.budget,
+            output: self.output,
+            seed: self.seed,
+        })
     }
+}
+
+/// Adapts `params` to `task` with `budget` iterations of the inner learner `config`, seeded
+/// by `seed`: the meta-learner's basic operation, as a plain function.
+pub fn adapt(
+    config: &InnerConfig,
+    params: &MetaParams,
+    task: &Task,
+    budget: usize,
+    seed: u64,
+) -> Result<JobResult> {
+    Job {
+        params: params.clone(),
+        task: task.clone(),
+        config: config.clone(),
+        budget,
+        output: JobOutput::Params,
+        seed,
+    }
+    .run()
 }

@@ -4,13 +4,14 @@
 //!
 //! - [`params::MetaParams`]: theta, the PPO agent's flat parameters plus its observation
 //!   normaliser, with exact averaging and Reptile's step.
-//! - [`job`]: an inner loop as a pure, serialisable [`Job`] -> [`JobResult`]; [`inner`]: the
-//!   inner learners that run them ([`inner::PpoInner`]) and [`inner::adapt`].
+//! - [`job`]: an inner loop as a pure, serialisable [`Job`] -> [`JobResult`], and [`adapt`];
+//!   [`inner_loop`]: what every inner learner is given and gives back ([`InnerLearner`]);
+//!   [`inner`] and [`pg`]: the inner learners ([`inner::PpoInner`], [`pg::PgInner`]).
 //! - [`executor`]: the [`Executor`] trait and [`LocalExecutor`] (threads); results never
 //!   depend on the number of workers.
 //! - [`reptile::Reptile`] (N heads, optionally growing), [`maml::FoMaml`] and [`maml::Maml`]
 //!   (second-order), all [`MetaLearner`]s that count env steps, gradient steps and
-//!   Hessian-vector products ([`job::Counts`]).
+//!   Hessian-vector products ([`inner_loop::Counts`]).
 //!
 //! - [`mql`]: Meta-Q-Learning's pieces: GRU context encoder, propensity model, importance
 //!   weights, effective sample size, proximal term.
@@ -23,6 +24,7 @@
 
 pub mod executor;
 pub mod inner;
+pub mod inner_loop;
 pub mod job;
 pub mod maml;
 pub mod mql;
@@ -32,8 +34,9 @@ pub mod pg;
 pub mod reptile;
 
 pub use executor::{Executor, ExecutorProfile, LocalExecutor, WorkerProfile};
-pub use inner::{InnerLearner, PpoInner, adapt};
-pub use job::{Counts, EnvSpec, InnerConfig, Job, JobOutput, JobResult};
+pub use inner::PpoInner;
+pub use inner_loop::{Counts, EnvSpec, InnerLearner, IterationStats, JobOutput, JobResult, Work};
+pub use job::{InnerConfig, Job, adapt};
 pub use maml::{FoMaml, FoMamlConfig, Maml, MamlConfig};
 pub use outer::{MetaIterationStats, MetaLearner};
 pub use params::MetaParams;

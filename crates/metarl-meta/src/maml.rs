@@ -12,7 +12,8 @@
 //! average goes to Adam (meta lr). Finn et al. took the outer step with TRPO; here it is Adam.
 
 use crate::executor::Executor;
-use crate::job::{Counts, Gradient, InnerConfig, JobOutput};
+use crate::inner_loop::{Counts, Gradient, JobOutput};
+use crate::job::InnerConfig;
 use crate::outer::{
     MetaIterationStats, MetaLearner, OuterAdam, OuterState, batch, restore_outer, run_batch,
     save_outer, step_norm, summarize,
@@ -158,7 +159,7 @@ impl FoMaml {
 fn gradient_step(
     theta: &mut MetaParams,
     adam: &mut OuterAdam,
-    results: &[crate::job::JobResult],
+    results: &[crate::inner_loop::JobResult],
     iteration: u64,
 ) -> Result<MetaIterationStats> {
     let grads: Vec<&Gradient> = results

@@ -2,7 +2,7 @@
 //! batches and inner seeds derived from (run seed, iteration, slot), and the Adam outer step.
 
 use crate::executor::Executor;
-use crate::job::{Counts, JobResult};
+use crate::inner_loop::{Counts, JobResult};
 use crate::params::MetaParams;
 use metarl_core::rng::below;
 use metarl_core::{Error, Result, Task, derive_seed, rng_from};
@@ -284,7 +284,7 @@ pub(crate) fn run_batch(
     seeds: &[u64],
     inner: &crate::job::InnerConfig,
     budget: usize,
-    output: crate::job::JobOutput,
+    output: crate::inner_loop::JobOutput,
     what: &str,
 ) -> Result<Vec<JobResult>> {
     if tasks.is_empty() || tasks.len() != seeds.len() {

@@ -24,7 +24,7 @@
 //! differentiated.
 //!
 //! **Parameters.** The policy has PPO's layout (MLP then Gaussian log-std; the value vector of
-//! [`MetaParams`] is carried along untouched), and `initial_params` (of [`crate::inner::InnerLearner`]) is PPO's
+//! [`MetaParams`] is carried along untouched), and `initial_params` (of [`crate::inner_loop::InnerLearner`]) is PPO's
 //! initialisation, so a MAML theta can be fine-tuned by PPO and compared with the other
 //! methods from the same start. Observations are normalised with theta's statistics, which
 //! the inner loop keeps frozen (an update of the statistics would be a non-differentiable
@@ -34,15 +34,17 @@
 //! `derive_seed(seed, [0, k])` and resets episode `e` with `derive_seed(seed, [1, k, e])`.
 //! Everything else is arithmetic in a fixed order on the job's thread.
 
-use crate::job::{Counts, EnvSpec, Gradient, IterationStats, Job, JobOutput, JobResult};
+use crate::inner_loop::{
+    Counts, EnvSpec, Gradient, InnerLearner, IterationStats, JobOutput, JobResult, Work,
+};
 use crate::params::MetaParams;
-use metarl_algos::ppo::{ActionBatch, Ppo, PpoConfig};
+use metarl_algos::ppo::{Ppo, PpoConfig};
 use metarl_core::validate::{Validate, at_least, in_closed, positive};
+use metarl_core::vec_env::{ActionBatch, Actions};
 use metarl_core::wrappers::RunningStats;
 use metarl_core::{ActionRef, Env, Error, Result, Space, Task, derive_seed, rng_from};
 use metarl_nn::{
-    ActionHead, Activation, Categorical, DiagGaussian, Mlp, MlpPolicy, PolicyActions,
-    PolicyWorkspace,
+    ActionHead, Activation, Categorical, DiagGaussian, Mlp, MlpPolicy, PolicyWorkspace,
 };
 use serde::{Deserialize, Serialize};
 
@@ -60,7 +62,7 @@ pub struct PgInner {
     pub hidden: Vec<usize>,
     /// Hidden activation, `tanh` or `relu`.
     pub activation: String,
-    /// Initial log-std of the Gaussian (used by `initial_params` (of [`crate::inner::InnerLearner`]) only).
+    /// Initial log-std of the Gaussian (used by `initial_params` (of [`crate::inner_loop::InnerLearner`]) only).
     pub init_log_std: f64,
     /// Whether observations are normalised with theta's (frozen) statistics, as PPO would.
     pub norm_obs: bool,
@@ -116,20 +118,11 @@ pub struct PgBatch {
     /// Normalised observations the policy saw (`steps x obs_dim`), episode after episode.
     pub obs: Vec<f32>,
     /// The sampled actions (unclipped Gaussian samples, or class indices).
-    pub actions: BatchActions,
+    pub actions: ActionBatch,
     /// `-A_t / N`: the surrogate is `L(θ) = sum_t weights[t] log π_θ(a_t | s_t)`.
     pub weights: Vec<f32>,
     /// Episode statistics of the batch.
     pub stats: IterationStats,
-}
-
-/// Actions of a [`PgBatch`].
-#[derive(Clone, Debug, PartialEq)]
-pub enum BatchActions {
-    /// Gaussian samples (`steps x dim`).
-    Continuous(Vec<f32>),
-    /// Class indices.
-    Discrete(Vec<usize>),
 }
 
 impl PgBatch {
@@ -143,11 +136,8 @@ impl PgBatch {
         self.weights.is_empty()
     }
 
-    fn actions(&self) -> PolicyActions<'_> {
-        match &self.actions {
-            BatchActions::Continuous(a) => PolicyActions::Continuous(a),
-            BatchActions::Discrete(a) => PolicyActions::Discrete(a),
-        }
+    fn actions(&self) -> Actions<'_> {
+        self.actions.as_actions()
     }
 }
 
@@ -254,7 +244,7 @@ pub fn batch_seed(seed: u64, k: usize) -> u64 {
 }
 
 impl PgInner {
-    /// PPO settings with this learner's network: `initial_params` (of [`crate::inner::InnerLearner`]) is PPO's
+    /// PPO settings with this learner's network: `initial_params` (of [`crate::inner_loop::InnerLearner`]) is PPO's
     /// initialisation, so every method of a comparison can start from the same theta.
     pub fn ppo_config(&self) -> PpoConfig {
         PpoConfig {
@@ -494,11 +484,11 @@ impl PgInner {
         };
         let obs = traces.iter().flat_map(|t| t.obs.iter().copied()).collect();
         let actions = match policy.head() {
-            ActionHead::Gaussian(_) => BatchActions::Continuous(
+            ActionHead::Gaussian(_) => ActionBatch::Continuous(
                 traces.iter().flat_map(|t| t.cont.iter().copied()).collect(),
             ),
             ActionHead::Categorical(_) => {
-                BatchActions::Discrete(traces.iter().flat_map(|t| t.disc.iter().copied()).collect())
+                ActionBatch::Discrete(traces.iter().flat_map(|t| t.disc.iter().copied()).collect())
             }
         };
         Ok(PgBatch {
@@ -626,9 +616,9 @@ fn solve(mut a: Vec<f64>, mut b: Vec<f64>, n: usize) -> Option<Vec<f64>> {
     Some(x)
 }
 
-impl crate::inner::InnerLearner for PgInner {
-    fn run(&self, job: &Job) -> Result<JobResult> {
-        let (mut env, policy) = self.start(&job.params)?;
+impl InnerLearner for PgInner {
+    fn run(&self, job: &Work<'_>) -> Result<JobResult> {
+        let (mut env, policy) = self.start(job.params)?;
         let stats = &job.params.obs_stats;
         let alpha = self.lr as f32;
         let mut ws = policy.workspace();
@@ -647,7 +637,7 @@ impl crate::inner::InnerLearner for PgInner {
         let eval_seed = derive_seed(job.seed, &[STREAM_EVAL]);
         let mut evaluate = |theta: &[f32], env: &mut Box<dyn Env>| -> Result<()> {
             if let Some(episodes) = curve_episodes {
-                env.set_task(&job.task)?;
+                env.set_task(job.task)?;
                 let s = self.evaluate(&policy, theta, stats, env.as_mut(), episodes, eval_seed)?;
                 eval_success.push(s.success_rate);
                 eval_return.push(s.mean_return);
@@ -660,7 +650,7 @@ impl crate::inner::InnerLearner for PgInner {
         evaluate(&thetas[0], &mut env)?;
         for k in 0..job.budget {
             let theta = &thetas[k];
-            let b = self.sample(&policy, theta, stats, &job.task, batch_seed(job.seed, k))?;
+            let b = self.sample(&policy, theta, stats, job.task, batch_seed(job.seed, k))?;
             counts.env_steps += b.len() as u64;
             let next = inner_step(&policy, theta, &b, alpha, &mut ws);
             if !metarl_nn::params::all_finite(&next) {
@@ -683,7 +673,7 @@ impl crate::inner::InnerLearner for PgInner {
                     &policy,
                     &adapted,
                     stats,
-                    &job.task,
+                    job.task,
                     batch_seed(job.seed, job.budget),
                 )?;
                 counts.env_steps += outer.len() as u64;

@@ -7,7 +7,8 @@
 //! hypothesis).
 
 use crate::executor::Executor;
-use crate::job::{Counts, InnerConfig, JobOutput};
+use crate::inner_loop::{Counts, JobOutput};
+use crate::job::InnerConfig;
 use crate::outer::{
     MetaIterationStats, MetaLearner, OuterAdam, OuterState, batch, restore_outer, run_batch,
     save_outer, step_norm, summarize,

@@ -6,9 +6,10 @@
 //! same step from the random initialisation.
 
 use metarl_core::task::TaskDistribution;
+use metarl_core::vec_env::{ActionBatch, Actions};
 use metarl_core::{Task, rng_from};
 use metarl_envs::nav2d::GoalDistribution;
-use metarl_meta::pg::{BatchActions, PgBatch, batch_seed, inner_step, maml_gradient};
+use metarl_meta::pg::{PgBatch, batch_seed, inner_step, maml_gradient};
 use metarl_meta::{
     EnvSpec, Executor, InnerConfig, InnerLearner, Job, JobOutput, LocalExecutor, Maml, MamlConfig,
     MetaLearner, MetaParams, PgInner, PpoInner,
@@ -50,7 +51,7 @@ struct Frozen {
 
 impl Frozen {
     fn of(b: &PgBatch) -> Self {
-        let BatchActions::Continuous(a) = &b.actions else {
+        let ActionBatch::Continuous(a) = &b.actions else {
             panic!("nav2d has continuous actions")
         };
         Frozen {
@@ -154,13 +155,13 @@ fn check_meta_gradient(pg: &PgInner, steps: usize, seed: u64) {
     // this comparison would not test the second-order terms.
     let first_order = {
         let mut g = vec![0.0f32; adapted.len()];
-        let BatchActions::Continuous(acts) = &outer.actions else {
+        let ActionBatch::Continuous(acts) = &outer.actions else {
             unreachable!()
         };
         policy.weighted_log_prob(
             &adapted,
             &outer.obs,
-            metarl_nn::PolicyActions::Continuous(acts),
+            Actions::Continuous(acts),
             &outer.weights,
             &mut ws,
             &mut g,
@@ -354,7 +355,7 @@ fn one_step_returns(
         .collect();
     let res = exec.run(&jobs).unwrap();
     let n = res.len() as f64;
-    let ret = |s: &metarl_meta::job::IterationStats| s.mean_return.unwrap();
+    let ret = |s: &metarl_meta::IterationStats| s.mean_return.unwrap();
     (
         res.iter().map(|r| ret(&r.iterations[0])).sum::<f64>() / n,
         res.iter()

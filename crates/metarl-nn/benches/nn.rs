@@ -1,6 +1,8 @@
 //! The reference workloads of `metarl_nn::bench`, measured with criterion (single thread).
 //! Targets from the neural-core issue: PPO >= 10,000 updates/s, TD3 critic >= 600 updates/s,
 //! inference for 8 observations >= 250,000 calls/s.
+// `criterion_group!` defines an undocumented public function.
+#![allow(missing_docs)]
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use metarl_nn::activation::tanh_inplace;

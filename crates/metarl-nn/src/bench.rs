@@ -352,7 +352,7 @@ impl PolicyHvp {
         self.policy.weighted_log_prob(
             &self.params,
             &self.obs,
-            crate::policy::PolicyActions::Continuous(&self.actions),
+            metarl_core::vec_env::Actions::Continuous(&self.actions),
             &self.weights,
             &mut self.ws,
             &mut self.out,
@@ -366,7 +366,7 @@ impl PolicyHvp {
         self.policy.weighted_log_prob_hvp(
             &self.params,
             &self.obs,
-            crate::policy::PolicyActions::Continuous(&self.actions),
+            metarl_core::vec_env::Actions::Continuous(&self.actions),
             &self.weights,
             &self.v,
             &mut self.ws,

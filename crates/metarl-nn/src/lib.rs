@@ -66,4 +66,4 @@ pub use heads::{Categorical, DiagGaussian, TanhGaussian};
 pub use linear::Linear;
 pub use mlp::{Mlp, MlpRWorkspace, MlpWorkspace};
 pub use optim::{Adam, AdamConfig, LrSchedule, Sgd, clip_grad_norm, global_norm};
-pub use policy::{ActionHead, MlpPolicy, PolicyActions, PolicyWorkspace};
+pub use policy::{ActionHead, MlpPolicy, PolicyWorkspace};

@@ -140,9 +140,36 @@ pub fn all_finite(x: &[f32]) -> bool {
     x.iter().all(|v| v.is_finite())
 }
 
+/// The parameter fingerprint: FNV-1a over the little-endian bytes of every value of
+/// `vectors`, in order. Equal for bit-identical parameters, and the same however the values
+/// are split into vectors; what run summaries print so two runs can be compared at a glance.
+pub fn fingerprint(vectors: &[&[f32]]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for v in vectors {
+        for x in v.iter() {
+            for b in x.to_bits().to_le_bytes() {
+                h ^= u64::from(b);
+                h = h.wrapping_mul(0x0000_0100_0000_01b3);
+            }
+        }
+    }
+    h
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_fingerprint_sees_bits_not_how_vectors_are_split() {
+        let whole = fingerprint(&[&[1.0, 2.0, 3.0]]);
+        assert_eq!(whole, fingerprint(&[&[1.0], &[2.0, 3.0]]));
+        assert_eq!(whole, fingerprint(&[&[1.0, 2.0], &[], &[3.0]]));
+        assert_ne!(fingerprint(&[&[0.0]]), fingerprint(&[&[-0.0]]));
+        assert_ne!(whole, fingerprint(&[&[1.0, 3.0, 2.0]]));
+        // FNV-1a's offset basis for no bytes at all.
+        assert_eq!(fingerprint(&[]), 0xcbf2_9ce4_8422_2325);
+    }
 
     #[test]
     fn arithmetic_matches_hand_values() {

@@ -20,6 +20,7 @@
 
 use crate::heads::{Categorical, DiagGaussian};
 use crate::mlp::{Mlp, MlpRWorkspace, MlpWorkspace};
+use metarl_core::vec_env::Actions;
 use metarl_core::{Error, Result};
 
 /// The action distribution on top of the policy network.
@@ -29,15 +30,6 @@ pub enum ActionHead {
     Gaussian(DiagGaussian),
     /// Categorical over the network's outputs as logits.
     Categorical(Categorical),
-}
-
-/// A batch of actions matching the head.
-#[derive(Clone, Copy, Debug)]
-pub enum PolicyActions<'a> {
-    /// Continuous actions (`batch x dim`) for a Gaussian head: the *unclipped* samples.
-    Continuous(&'a [f32]),
-    /// Class indices for a categorical head.
-    Discrete(&'a [usize]),
 }
 
 /// An MLP policy: network shape and head. Parameters live in one caller-owned slice of
@@ -105,7 +97,7 @@ impl MlpPolicy {
         PolicyWorkspace::default()
     }
 
-    fn check(&self, params: &[f32], obs: &[f32], actions: PolicyActions<'_>, weights: &[f32]) {
+    fn check(&self, params: &[f32], obs: &[f32], actions: Actions<'_>, weights: &[f32]) {
         assert_eq!(
             params.len(),
             self.num_params(),
@@ -120,10 +112,10 @@ impl MlpPolicy {
         let batch = obs.len() / d;
         assert_eq!(weights.len(), batch, "one weight per observation row");
         match (self.head, actions) {
-            (ActionHead::Gaussian(g), PolicyActions::Continuous(a)) => {
+            (ActionHead::Gaussian(g), Actions::Continuous(a)) => {
                 assert_eq!(a.len(), batch * g.dim(), "actions must be batch x dim")
             }
-            (ActionHead::Categorical(_), PolicyActions::Discrete(a)) => {
+            (ActionHead::Categorical(_), Actions::Discrete(a)) => {
                 assert_eq!(a.len(), batch, "one action per observation row")
             }
             _ => panic!("actions do not match the policy's head"),
@@ -136,7 +128,7 @@ impl MlpPolicy {
         &self,
         params: &[f32],
         obs: &[f32],
-        actions: PolicyActions<'_>,
+        actions: Actions<'_>,
         weights: &[f32],
         ws: &mut PolicyWorkspace,
         grad_extra: Option<&mut [f32]>,
@@ -154,7 +146,7 @@ impl MlpPolicy {
         grad_out.clear();
         grad_out.resize(out.len(), 0.0);
         match (self.head, actions) {
-            (ActionHead::Gaussian(g), PolicyActions::Continuous(a)) => {
+            (ActionHead::Gaussian(g), Actions::Continuous(a)) => {
                 let log_std = &params[np..];
                 g.log_prob(out, log_std, a, logp);
                 let gl = match grad_extra {
@@ -167,7 +159,7 @@ impl MlpPolicy {
                 };
                 g.log_prob_backward(out, log_std, a, weights, grad_out, gl);
             }
-            (ActionHead::Categorical(c), PolicyActions::Discrete(a)) => {
+            (ActionHead::Categorical(c), Actions::Discrete(a)) => {
                 c.log_prob(out, a, logp);
                 c.log_prob_backward(out, a, weights, grad_out);
             }
@@ -185,7 +177,7 @@ impl MlpPolicy {
         &self,
         params: &[f32],
         obs: &[f32],
-        actions: PolicyActions<'_>,
+        actions: Actions<'_>,
         weights: &[f32],
         ws: &mut PolicyWorkspace,
         grad: &mut [f32],
@@ -212,7 +204,7 @@ impl MlpPolicy {
         &self,
         params: &[f32],
         obs: &[f32],
-        actions: PolicyActions<'_>,
+        actions: Actions<'_>,
         weights: &[f32],
         v: &[f32],
         ws: &mut PolicyWorkspace,
@@ -250,7 +242,7 @@ impl MlpPolicy {
         let (hv_net, hv_extra) = hv.split_at_mut(np);
         let out = mlp.output();
         match (self.head, actions) {
-            (ActionHead::Gaussian(g), PolicyActions::Continuous(a)) => {
+            (ActionHead::Gaussian(g), Actions::Continuous(a)) => {
                 g.log_prob_r_backward(
                     out,
                     &params[np..],
@@ -262,7 +254,7 @@ impl MlpPolicy {
                     hv_extra,
                 );
             }
-            (ActionHead::Categorical(c), PolicyActions::Discrete(a)) => {
+            (ActionHead::Categorical(c), Actions::Discrete(a)) => {
                 c.log_prob_r_backward(out, a, weights, r_out, r_grad_out);
             }
             _ => unreachable!("checked by MlpPolicy::check"),

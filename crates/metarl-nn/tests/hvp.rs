@@ -13,10 +13,9 @@
 //! are printed (`cargo test -- --nocapture`).
 
 use metarl_core::rng_from;
+use metarl_core::vec_env::Actions;
 use metarl_nn::gradcheck::{DEFAULT_STEP, PolicyRef, RefActions, central_differences, max_error};
-use metarl_nn::{
-    ActionHead, Activation, Categorical, DiagGaussian, Mlp, MlpPolicy, PolicyActions, params,
-};
+use metarl_nn::{ActionHead, Activation, Categorical, DiagGaussian, Mlp, MlpPolicy, params};
 use rand::Rng as _;
 
 const TOL: f64 = 1e-3;
@@ -61,10 +60,10 @@ impl Case {
         }
     }
 
-    fn actions(&self) -> PolicyActions<'_> {
+    fn actions(&self) -> Actions<'_> {
         match self.policy.head() {
-            ActionHead::Gaussian(_) => PolicyActions::Continuous(&self.cont),
-            ActionHead::Categorical(_) => PolicyActions::Discrete(&self.disc),
+            ActionHead::Gaussian(_) => Actions::Continuous(&self.cont),
+            ActionHead::Categorical(_) => Actions::Discrete(&self.disc),
         }
     }
 

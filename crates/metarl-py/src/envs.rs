@@ -4,8 +4,8 @@
 use crate::convert::{PyRes, f32_bytes, f32_from, f64_bytes, options};
 use metarl_core::vec_env::{Actions, VecEnv};
 use metarl_core::{ActionRef, Env, Error, Space, Task};
+use metarl_draw::render::Renderer;
 use metarl_envs::registry;
-use metarl_lab::render::Renderer;
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict};
@@ -15,6 +15,16 @@ use std::sync::{Mutex, MutexGuard};
 #[pyfunction]
 pub fn env_names() -> Vec<&'static str> {
     registry::names().to_vec()
+}
+
+/// The environment table, one `(name, gym_id, render_fps, summary)` per environment of this
+/// build (what `metarl.envs` registers with Gymnasium).
+#[pyfunction]
+pub fn env_table() -> Vec<(&'static str, &'static str, u32, &'static str)> {
+    registry::TABLE
+        .iter()
+        .map(|e| (e.name, e.gym_id, e.render_fps, e.summary))
+        .collect()
 }
 
 fn space_json(s: &Space) -> PyResult<String> {
@@ -201,7 +211,7 @@ impl PyEnv {
         lock(&self.env).load_state(state).py()
     }
 
-    /// A picture of the current state (metarl_lab::render): `(height, width, RGB bytes)`.
+    /// A picture of the current state (metarl_draw::render): `(height, width, RGB bytes)`.
     fn render<'py>(&self, py: Python<'py>) -> PyResult<Frame<'py>> {
         let env = lock(&self.env);
         draw(py, &self.renderer, &self.kind, &self.options, env.as_ref())

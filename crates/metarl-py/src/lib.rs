@@ -6,7 +6,7 @@
 //! - [`envs::PyEnv`] / [`envs::PyVecEnv`]: registry environments; observations and actions
 //!   cross as little-endian byte strings that the Python side views as numpy arrays, and
 //!   [`envs::PyVecEnv`] steps all copies with the GIL released; `render()` draws a frame
-//!   with `metarl_lab::render` (RGB bytes for Gymnasium's `rgb_array` mode);
+//!   with `metarl_draw::render` (RGB bytes for Gymnasium's `rgb_array` mode);
 //! - [`jobs::run_job`]: one meta-learning inner loop, JSON bytes in, JSON bytes out (the Ray
 //!   task's body), and [`jobs::PyExecutor`], an [`metarl_meta::Executor`] that hands a batch
 //!   of jobs to a Python callable (the Ray executor);
@@ -32,6 +32,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<envs::PyEnv>()?;
     m.add_class::<envs::PyVecEnv>()?;
     m.add_function(wrap_pyfunction!(envs::env_names, m)?)?;
+    m.add_function(wrap_pyfunction!(envs::env_table, m)?)?;
     m.add_function(wrap_pyfunction!(jobs::run_job, m)?)?;
     m.add_function(wrap_pyfunction!(jobs::describe_job, m)?)?;
     m.add_function(wrap_pyfunction!(runs::train, m)?)?;

@@ -2,21 +2,20 @@
 //! folders back.
 //!
 //! A config is a dict or a TOML file. Without a `study` key it is a learner run (`metarl
-//! train`: `algo` picks the learner, so learners added to `metarl_lab::train` come along);
+//! train`: `algo` picks the learner, so learners added to `metarl_lab::runs::train` come along);
 //! with one, `study` names the entry of [`STUDIES`]. A new study is a new arm of [`dispatch`]
 //! and a name in [`STUDIES`].
 
 use crate::convert::{PyRes, dict_to_table, f32_bytes, f32_from};
 use crate::jobs::PyExecutor;
-use metarl_algos::ppo::ActionBatch;
+use metarl_core::vec_env::ActionBatch;
 use metarl_core::{Error, Result};
-use metarl_lab::config::Layer;
-use metarl_lab::run::RunDir;
-use metarl_lab::train::RunPolicy;
-use metarl_lab::{
-    gridworld, meta_train, study_grasp, study_morphology, study_reach, train as lab_train,
-};
+use metarl_lab::runs::train::RunPolicy;
+use metarl_lab::runs::{gridworld, meta_train, train as lab_train};
+use metarl_lab::studies::{grasp, morphology, reach};
 use metarl_meta::Executor;
+use metarl_records::config::Layer;
+use metarl_records::run::RunDir;
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict};
@@ -203,15 +202,15 @@ fn dispatch(
                     }
                 }
             }
-            let mut cfg = study_reach::StudyConfig::preset(&preset)?;
+            let mut cfg = reach::StudyConfig::preset(&preset)?;
             if let Some(s) = seeds {
                 cfg.seeds = s;
             }
             let threads = threads
                 .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-            let s = study_reach::run(
+            let s = reach::run(
                 &cfg,
-                &study_reach::StudyOptions {
+                &reach::StudyOptions {
                     runs_root: at.runs.clone(),
                     out: at.out.clone(),
                     threads,
@@ -226,10 +225,10 @@ fn dispatch(
             let preset = take_string(&mut layers, "preset")?.unwrap_or_else(|| "quick".into());
             let threads = take_threads(&mut layers)?;
             let cfg =
-                metarl_lab::config::resolve(&study_grasp::GraspConfig::preset(&preset)?, &layers)?;
-            let s = study_grasp::run(
+                metarl_records::config::resolve(&grasp::GraspConfig::preset(&preset)?, &layers)?;
+            let s = grasp::run(
                 &cfg,
-                &study_grasp::StudyOptions {
+                &grasp::StudyOptions {
                     runs_root: at.runs.clone(),
                     out: at.out.clone(),
                     threads,
@@ -242,17 +241,12 @@ fn dispatch(
             // `preset`, `env` and `experiment` pick the defaults (as the CLI's flags do),
             // `threads` how it runs; every other key is a morphology config key.
             let threads = take_threads(&mut layers)?;
-            let cfg = study_morphology::resolve_config(&layers, None, None, None)?;
-            let opts = study_morphology::StudyOptions {
+            let cfg = morphology::resolve_config(&layers, None, None, None)?;
+            let opts = morphology::StudyOptions {
                 stop_after: at.stop_after,
-                ..study_morphology::StudyOptions::new(
-                    at.runs.clone(),
-                    at.out.clone(),
-                    threads,
-                    at.quiet,
-                )
+                ..morphology::StudyOptions::new(at.runs.clone(), at.out.clone(), threads, at.quiet)
             };
-            let s = study_morphology::run(&cfg, &opts)?;
+            let s = morphology::run(&cfg, &opts)?;
             Ok(("morphology".into(), json(&s)?, s.run_dir.clone()))
         }
         Some("meta-train") => {
@@ -521,11 +515,11 @@ pub fn derive_seed(seed: u64, path: Vec<u64>) -> u64 {
 /// history for its context).
 #[pyclass(module = "metarl._core", name = "CellPolicy")]
 pub struct PyCellPolicy {
-    policy: Mutex<study_morphology::CellPolicy>,
+    policy: Mutex<morphology::CellPolicy>,
     env_name: String,
     task_json: String,
     max_episode_steps: usize,
-    source: study_morphology::CellSource,
+    source: morphology::CellSource,
 }
 
 #[pymethods]
@@ -602,7 +596,7 @@ impl PyCellPolicy {
 /// morphology study), `"meta-train"` or `"train"` (a learner run).
 fn kind_of(run_dir: &Path) -> Result<&'static str> {
     RunDir::open(run_dir)?;
-    if study_morphology::load_config(run_dir).is_ok() {
+    if morphology::load_config(run_dir).is_ok() {
         return Ok("morphology");
     }
     if meta_train::load_config(run_dir).is_ok() {
@@ -641,21 +635,16 @@ pub fn resume(
         let dir: &Path = &run_dir;
         match kind_of(dir)? {
             "morphology" => {
-                let cfg = study_morphology::load_config(dir)?;
+                let cfg = morphology::load_config(dir)?;
                 let threads = threads
                     .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
                 let root = dir.parent().unwrap_or(dir).to_path_buf();
-                let opts = study_morphology::StudyOptions {
+                let opts = morphology::StudyOptions {
                     resume: true,
                     stop_after,
-                    ..study_morphology::StudyOptions::new(
-                        root,
-                        Some(dir.to_path_buf()),
-                        threads,
-                        quiet,
-                    )
+                    ..morphology::StudyOptions::new(root, Some(dir.to_path_buf()), threads, quiet)
                 };
-                let s = study_morphology::run(&cfg, &opts)?;
+                let s = morphology::run(&cfg, &opts)?;
                 Ok(("morphology".into(), json(&s)?, s.run_dir.clone()))
             }
             "train" => {
@@ -681,7 +670,7 @@ pub fn resume(
 /// --status`), as JSON: a list of `CellStatus` objects. Safe while the study runs.
 #[pyfunction]
 pub fn study_status(py: Python<'_>, study_dir: PathBuf) -> PyResult<String> {
-    let cells = py.detach(|| study_morphology::status(&study_dir)).py()?;
+    let cells = py.detach(|| morphology::status(&study_dir)).py()?;
     json(&cells).py()
 }
 
@@ -691,7 +680,7 @@ pub fn study_status(py: Python<'_>, study_dir: PathBuf) -> PyResult<String> {
 #[pyfunction]
 pub fn study_figure(py: Python<'_>, png: PathBuf, studies: Vec<PathBuf>) -> PyResult<String> {
     py.detach(|| {
-        let canvas = study_morphology::figure(&studies)?;
+        let canvas = morphology::figure(&studies)?;
         canvas.save_png(&png)?;
         json(&serde_json::json!({
             "figure": png,
@@ -715,7 +704,7 @@ pub fn load_cell(
     task: usize,
 ) -> PyResult<PyCellPolicy> {
     let (config, t, policy, source) = py
-        .detach(|| study_morphology::load_cell_policy(&study_dir, &cell, task))
+        .detach(|| morphology::load_cell_policy(&study_dir, &cell, task))
         .py()?;
     Ok(PyCellPolicy {
         policy: Mutex::new(policy),

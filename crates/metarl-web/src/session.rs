@@ -6,14 +6,15 @@ use crate::protocol::{
     ClientMsg, Hello, Limits, MAX_DECAY_EPISODES, MAX_GAMMA, MAX_MESSAGE_BYTES, MAX_PER_SECOND,
     ScenarioInfo, ServerMsg, Settings, SettingsPatch, Snapshot, Speed, WorldInfo, parse_client,
 };
+use metarl_algos::tabular::Judge;
 use metarl_algos::tabular::learn::EpisodeCursor;
 use metarl_algos::tabular::{EpisodeEnd, EpisodeStats, TabularLearner};
 use metarl_core::tabular::TabularMdp;
 use metarl_core::validate::Validate;
 use metarl_core::{Error, Result};
+use metarl_draw::canvas;
+use metarl_draw::qtable::color_scale;
 use metarl_envs::gridworld::{ACTION_NAMES, Cell, Gridworld, SCENARIOS, Scenario, scenario};
-use metarl_lab::draw;
-use metarl_lab::gridworld::{Judge, color_scale};
 use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 
@@ -186,8 +187,8 @@ impl Session {
                 watch_for: s.watch_for,
             })
             .collect();
-        let rgb = draw::palette();
-        let palette = (0..draw::SCALE_LEN as usize)
+        let rgb = canvas::palette();
+        let palette = (0..canvas::SCALE_LEN as usize)
             .map(|i| format!("rgb({},{},{})", rgb[3 * i], rgb[3 * i + 1], rgb[3 * i + 2]))
             .collect();
         let hello = Hello {
@@ -420,7 +421,7 @@ impl Session {
     pub fn snapshot(&self) -> Snapshot {
         let q = self.learner.q();
         let na = self.world.n_actions();
-        let scale = color_scale(self.judge.solution(), q);
+        let scale = color_scale(&self.judge.solution().q, q);
         let policy = self.learner.greedy_policy();
         let greedy = (0..self.world.n_states())
             .map(|s| {
@@ -450,7 +451,7 @@ impl Session {
             agent: self.cursor.map_or(self.agent, |c| c.state),
             running: self.running,
             q: q.iter().map(|v| *v as f32).collect(),
-            colors: q.iter().map(|v| draw::scale_index(*v, scale)).collect(),
+            colors: q.iter().map(|v| canvas::scale_index(*v, scale)).collect(),
             scale,
             greedy,
             returns: self.chart.points.clone(),

@@ -20,6 +20,7 @@
 //! step that produced them.
 
 mod config;
+mod learner;
 
 pub use config::{DqnConfig, TdLoss};
 
@@ -28,10 +29,10 @@ pub use crate::offpolicy::EpisodeStats;
 use crate::offpolicy::{Episode, SavedEpisode, matching_replay};
 use crate::{check_finite, non_finite};
 
-use crate::ppo::ActionBatch;
 use crate::replay::{ActionKind, Batch, ReplayBuffer, Transition};
 use metarl_core::rng::{below, unit_f64};
 use metarl_core::validate::Validate;
+use metarl_core::vec_env::ActionBatch;
 use metarl_core::{ActionRef, Env, Error, Result, Space, derive_seed, rng_from};
 use metarl_nn::checkpoint::Checkpoint;
 use metarl_nn::optim::{Adam, AdamConfig, clip_grad_norm, global_norm};
@@ -232,17 +233,10 @@ impl Dqn {
         &self.replay
     }
 
-    /// FNV-1a hash of the online and target parameters' bit patterns (equal for
-    /// bit-identical learners).
+    /// The parameter fingerprint ([`metarl_nn::params::fingerprint`]) of the online then the
+    /// target network.
     pub fn fingerprint(&self) -> u64 {
-        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-        for x in self.online.iter().chain(&self.target) {
-            for b in x.to_bits().to_le_bytes() {
-                h ^= u64::from(b);
-                h = h.wrapping_mul(0x0000_0100_0000_01b3);
-            }
-        }
-        h
+        metarl_nn::params::fingerprint(&[&self.online, &self.target])
     }
 
     /// Epsilon at global step `t`: linear from `start_e` to `end_e` over

@@ -1,25 +1,6 @@
 //! [`RolloutBuffer`]: one PPO rollout, time-major (`[step][env]`), with GAE advantages.
 
-use metarl_core::vec_env::EpisodeStats;
-
-/// The actions of a rollout: continuous rows or discrete indices.
-#[derive(Clone, Debug, PartialEq)]
-pub enum ActionBatch {
-    /// `rows * act_dim` values, row-major (the sampled, unclipped actions).
-    Continuous(Vec<f32>),
-    /// One index per row.
-    Discrete(Vec<usize>),
-}
-
-impl ActionBatch {
-    /// Number of values per row (`act_dim` for continuous, 1 for discrete).
-    pub fn width(&self, rows: usize) -> usize {
-        match self {
-            ActionBatch::Continuous(a) => a.len() / rows.max(1),
-            ActionBatch::Discrete(_) => 1,
-        }
-    }
-}
+use metarl_core::vec_env::{ActionBatch, EpisodeStats};
 
 /// One rollout of `num_steps` steps of `num_envs` copies. Row `t * num_envs + i` is step `t`
 /// of copy `i`.

@@ -26,15 +26,16 @@
 
 mod buffer;
 mod config;
+mod learner;
 
-pub use crate::eval::EvalStats;
-pub use buffer::{ActionBatch, RolloutBuffer};
+pub use buffer::RolloutBuffer;
 pub use config::PpoConfig;
 
+use crate::eval::EvalStats;
 use crate::non_finite;
 use metarl_core::rng::below;
 use metarl_core::validate::Validate;
-use metarl_core::vec_env::{Actions, VecEnv};
+use metarl_core::vec_env::{ActionBatch, Actions, VecEnv};
 use metarl_core::wrappers::RunningStats;
 use metarl_core::{Env, Error, Result, Rng, Space, derive_seed, rng_from};
 use metarl_nn::checkpoint::Checkpoint;
@@ -59,17 +60,9 @@ pub struct PpoParams {
 }
 
 impl PpoParams {
-    /// FNV-1a hash of the parameters' bit patterns: equal hashes for bit-identical parameters
-    /// (reported in run summaries so two runs can be compared at a glance).
+    /// The parameter fingerprint ([`metarl_nn::params::fingerprint`]) of policy then value.
     pub fn fingerprint(&self) -> u64 {
-        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-        for x in self.policy.iter().chain(&self.value) {
-            for b in x.to_bits().to_le_bytes() {
-                h ^= u64::from(b);
-                h = h.wrapping_mul(0x0000_0100_0000_01b3);
-            }
-        }
-        h
+        metarl_nn::params::fingerprint(&[&self.policy, &self.value])
     }
 }
 

@@ -387,7 +387,7 @@ impl Td3Agent {
     /// FNV-1a hash of the bit patterns of every network and target (equal for bit-identical
     /// agents).
     pub fn fingerprint(&self) -> u64 {
-        crate::fingerprint(&[
+        metarl_nn::params::fingerprint(&[
             &self.actor,
             &self.critics,
             &self.actor_target,

@@ -28,6 +28,7 @@
 mod agent;
 pub mod bench;
 mod config;
+mod learner;
 
 pub use agent::{
     ActorStats, AgentCounters, CriticStats, Proximal, Td3Agent, Td3Batch, UpdateOptions,
@@ -39,10 +40,10 @@ use crate::check_finite;
 use crate::eval::EvalStats;
 pub use crate::offpolicy::EpisodeStats;
 use crate::offpolicy::{Episode, SavedEpisode, matching_replay};
-use crate::ppo::ActionBatch;
 use crate::replay::{ActionKind, Batch, ReplayBuffer, Transition};
 use metarl_core::rng::unit_f64;
 use metarl_core::validate::Validate;
+use metarl_core::vec_env::ActionBatch;
 use metarl_core::{ActionRef, Env, Error, Result, Space, derive_seed, rng_from};
 use metarl_nn::checkpoint::Checkpoint;
 use rand::Rng as _;

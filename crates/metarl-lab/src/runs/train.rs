@@ -20,18 +20,21 @@
 //! event file cannot be cut back; rows logged between the last checkpoint and a kill appear
 //! twice there, never in the CSV).
 
-use crate::config::{Layer, resolve};
-use crate::progress;
-use crate::run::RunDir;
-use crate::tensorboard::EventWriter;
 use metarl_algos::dqn::{Dqn, DqnConfig};
-use metarl_algos::ppo::{ActionBatch, EvalStats, Ppo, PpoConfig};
+use metarl_algos::eval::EvalStats;
+use metarl_algos::learner::{Algo, Learner};
+use metarl_algos::ppo::{Ppo, PpoConfig};
 use metarl_algos::td3::{Td3, Td3Config};
-use metarl_core::validate::{Validate, at_least, one_of};
+use metarl_core::validate::{Validate, at_least};
+use metarl_core::vec_env::ActionBatch;
 use metarl_core::vec_env::{VecEnv, VecEnvSnapshot};
 use metarl_core::{Env, Error, Result, derive_seed};
 use metarl_envs::registry;
 use metarl_nn::Checkpoint;
+use metarl_records::config::{Layer, resolve};
+use metarl_records::progress;
+use metarl_records::run::RunDir;
+use metarl_records::tensorboard::EventWriter;
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
 use std::fs::{File, OpenOptions};
@@ -43,8 +46,6 @@ use std::time::Instant;
 pub const CHECKPOINT: &str = "checkpoint.safetensors";
 /// Training episodes over which the summary's recent return and success rate are taken.
 pub const RECENT_WINDOW: usize = 20;
-/// Learners `train` knows.
-pub const ALGOS: [&str; 3] = ["ppo", "dqn", "td3"];
 /// Default `steps_per_iteration` of DQN and TD3.
 pub const OFF_POLICY_STEPS_PER_ITERATION: u64 = 1_000;
 
@@ -53,7 +54,7 @@ pub const OFF_POLICY_STEPS_PER_ITERATION: u64 = 1_000;
 #[serde(deny_unknown_fields, default)]
 pub struct TrainConfig {
     /// The learner: `ppo`, `dqn` or `td3`.
-    pub algo: String,
+    pub algo: Algo,
     /// Seed of every random stream (networks, actions, shuffles, environments).
     pub seed: u64,
     /// Environment steps over all copies; a PPO run has `total_steps / (num_steps *
@@ -90,7 +91,7 @@ impl Default for TrainConfig {
         let mut env = toml::Table::new();
         env.insert("name".into(), "nav2d".into());
         TrainConfig {
-            algo: "ppo".into(),
+            algo: Algo::Ppo,
             seed: 1,
             total_steps: 1_000_000,
             num_envs: 1,
@@ -108,7 +109,6 @@ impl Default for TrainConfig {
 
 impl Validate for TrainConfig {
     fn validate(&self) -> Result<()> {
-        one_of("algo", &self.algo, &ALGOS)?;
         if self.seed > i64::MAX as u64 {
             return Err(Error::invalid(
                 "seed",
@@ -123,7 +123,7 @@ impl Validate for TrainConfig {
         let name = self.env_name()?;
         let env = registry::make(name, &self.env_options())?;
         self.validate_algo()?;
-        if self.algo != "ppo" {
+        if self.algo.steps_one_env() {
             if self.num_envs != 1 {
                 return Err(Error::invalid(
                     "num_envs",
@@ -138,18 +138,13 @@ impl Validate for TrainConfig {
             )?;
         }
         let actions = env.action_space();
-        let fits = match self.algo.as_str() {
-            "dqn" => actions.n().is_some(),
-            "td3" => actions.n().is_none(),
-            _ => true,
-        };
-        if !fits {
+        if !self.algo.fits(actions) {
             return Err(Error::invalid(
                 "env.name",
                 name,
                 format!(
                     "an environment with {} actions for {} (`{name}` has {actions:?})",
-                    if self.algo == "dqn" {
+                    if self.algo == Algo::Dqn {
                         "discrete"
                     } else {
                         "continuous"
@@ -163,49 +158,48 @@ impl Validate for TrainConfig {
 }
 
 impl TrainConfig {
-    /// The defaults of a run of `algo` (its section only). An unknown learner is an error
-    /// listing the known ones.
-    pub fn defaults_for(algo: &str) -> Result<Self> {
-        one_of("algo", algo, &ALGOS)?;
+    /// The defaults of a run of `algo` (its section only).
+    pub fn defaults_for(algo: Algo) -> Self {
         let mut c = TrainConfig {
-            algo: algo.to_string(),
+            algo,
             ppo: None,
             ..TrainConfig::default()
         };
-        match algo {
-            "ppo" => c.ppo = Some(PpoConfig::default()),
-            "dqn" => c.dqn = Some(DqnConfig::default()),
-            _ => c.td3 = Some(Td3Config::default()),
-        }
-        if algo != "ppo" {
+        let default_env = match algo {
+            Algo::Ppo => {
+                c.ppo = Some(PpoConfig::default());
+                None
+            }
+            Algo::Dqn => {
+                c.dqn = Some(DqnConfig::default());
+                Some("cartpole")
+            }
+            Algo::Td3 => {
+                c.td3 = Some(Td3Config::default());
+                Some("pendulum")
+            }
+        };
+        if let Some(env) = default_env {
             c.steps_per_iteration = Some(OFF_POLICY_STEPS_PER_ITERATION);
-            c.env.insert(
-                "name".into(),
-                if algo == "dqn" {
-                    "cartpole"
-                } else {
-                    "pendulum"
-                }
-                .into(),
-            );
+            c.env.insert("name".into(), env.into());
         }
-        Ok(c)
+        c
     }
 
     /// Drops the sections of learners other than `algo` (serde's struct default fills every
     /// missing field, including other learners' sections).
     fn retain_algo(&mut self) {
-        let a = self.algo.as_str();
-        if a != "ppo" {
+        let a = self.algo;
+        if a != Algo::Ppo {
             self.ppo = None;
         }
-        if a != "dqn" {
+        if a != Algo::Dqn {
             self.dqn = None;
         }
-        if a != "td3" {
+        if a != Algo::Td3 {
             self.td3 = None;
         }
-        if a == "ppo" {
+        if a == Algo::Ppo {
             self.steps_per_iteration = None;
         }
     }
@@ -213,11 +207,10 @@ impl TrainConfig {
     /// Validates the chosen learner's section (which must be present).
     fn validate_algo(&self) -> Result<()> {
         let missing = || Error::Usage(format!("the config has no [{}] section", self.algo));
-        match self.algo.as_str() {
-            "ppo" => self.ppo.as_ref().ok_or_else(missing)?.validate(),
-            "dqn" => self.dqn.as_ref().ok_or_else(missing)?.validate(),
-            "td3" => self.td3.as_ref().ok_or_else(missing)?.validate(),
-            other => one_of("algo", other, &ALGOS),
+        match self.algo {
+            Algo::Ppo => self.ppo.as_ref().ok_or_else(missing)?.validate(),
+            Algo::Dqn => self.dqn.as_ref().ok_or_else(missing)?.validate(),
+            Algo::Td3 => self.td3.as_ref().ok_or_else(missing)?.validate(),
         }
     }
 
@@ -278,21 +271,22 @@ impl TrainConfig {
 /// belong to the chosen environment's own config struct, which checks them), everything else
 /// must be a key of [`TrainConfig`].
 pub fn resolve_config(layers: &[Layer]) -> Result<TrainConfig> {
-    let mut algo = "ppo".to_string();
+    let mut algo = Algo::Ppo;
     for layer in layers {
         match layer.get("algo") {
             None => {}
-            Some(toml::Value::String(a)) => algo = a.clone(),
+            Some(toml::Value::String(a)) => algo = Algo::parse(a)?,
             Some(other) => {
+                let names: Vec<&str> = Algo::ALL.iter().map(|a| a.name()).collect();
                 return Err(Error::invalid(
                     format!("algo (in {})", layer.source),
                     other.to_string(),
-                    ALGOS.join(", "),
+                    names.join(", "),
                 ));
             }
         }
     }
-    let defaults = TrainConfig::defaults_for(&algo)?;
+    let defaults = TrainConfig::defaults_for(algo);
     let mut env = defaults.env.clone();
     let mut rest = Vec::with_capacity(layers.len());
     for layer in layers {
@@ -322,7 +316,7 @@ pub fn resolve_config(layers: &[Layer]) -> Result<TrainConfig> {
     let mut base = defaults;
     base.env = toml::Table::new();
     let mut cfg: TrainConfig = resolve_no_validate(&base, &rest)?;
-    if let (Some(n), "ppo") = (cfg.steps_per_iteration, cfg.algo.as_str()) {
+    if let (Some(n), Algo::Ppo) = (cfg.steps_per_iteration, cfg.algo) {
         return Err(Error::invalid(
             "steps_per_iteration",
             n,
@@ -388,7 +382,7 @@ pub struct TrainOptions {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TrainSummary {
     /// Learner.
-    pub algo: String,
+    pub algo: Algo,
     /// Environment name.
     pub env: String,
     /// Run seed.
@@ -416,67 +410,6 @@ pub struct TrainSummary {
     pub sps: f64,
     /// The run folder.
     pub run_dir: PathBuf,
-}
-
-/// `metrics.csv` columns of PPO runs.
-const PPO_COLUMNS: [&str; 15] = [
-    "global_step",
-    "iteration",
-    "charts/episodic_return",
-    "charts/episodic_length",
-    "charts/success_rate",
-    "charts/learning_rate",
-    "charts/SPS",
-    "losses/policy_loss",
-    "losses/value_loss",
-    "losses/entropy",
-    "losses/old_approx_kl",
-    "losses/approx_kl",
-    "losses/clipfrac",
-    "losses/explained_variance",
-    "losses/grad_norm",
-];
-
-/// `metrics.csv` columns of DQN runs (update statistics are means over the iteration's
-/// gradient steps, empty before learning starts).
-const DQN_COLUMNS: [&str; 10] = [
-    "global_step",
-    "iteration",
-    "charts/episodic_return",
-    "charts/episodic_length",
-    "charts/success_rate",
-    "charts/epsilon",
-    "charts/SPS",
-    "losses/td_loss",
-    "losses/q_values",
-    "losses/grad_norm",
-];
-
-/// `metrics.csv` columns of TD3 runs (means over the iteration's updates; `actor_loss` over
-/// its actor updates; empty before learning starts).
-const TD3_COLUMNS: [&str; 13] = [
-    "global_step",
-    "iteration",
-    "charts/episodic_return",
-    "charts/episodic_length",
-    "charts/success_rate",
-    "charts/learning_rate",
-    "charts/SPS",
-    "losses/qf1_loss",
-    "losses/qf2_loss",
-    "losses/qf_loss",
-    "losses/qf1_values",
-    "losses/qf2_values",
-    "losses/actor_loss",
-];
-
-/// The `metrics.csv` columns of a learner.
-fn columns(algo: &str) -> Vec<&'static str> {
-    match algo {
-        "dqn" => DQN_COLUMNS.to_vec(),
-        "td3" => TD3_COLUMNS.to_vec(),
-        _ => PPO_COLUMNS.to_vec(),
-    }
 }
 
 /// `metrics.csv` that can be cut back to a checkpoint and appended to, plus TensorBoard.
@@ -620,7 +553,7 @@ pub fn resume_with_envs(
     let ck_path = run.file(CHECKPOINT);
     let ck = if ck_path.exists() {
         let ck = Checkpoint::load(&ck_path)?;
-        crate::run::warn_if_other_kernels(&ck);
+        metarl_records::run::warn_if_other_kernels(&ck);
         Some(ck)
     } else {
         None
@@ -643,201 +576,31 @@ fn hex(x: u64) -> String {
     format!("{x:016x}")
 }
 
-/// The learner of a run, with what it steps.
-enum Learner {
-    Ppo(Box<Ppo>),
-    Dqn(Box<Dqn>),
-    Td3(Box<Td3>),
-}
-
-/// One finished training episode: return, length, success.
-type Episode = (f64, u64, bool);
-
-/// What one iteration produced: its episodes and its `metrics.csv` row after the first two
-/// columns (`charts/SPS` is filled in by the caller, `NaN` here).
-struct IterationLog {
-    episodes: Vec<Episode>,
-    values: Vec<f64>,
-}
-
-/// Mean of the finite values, `NaN` if there are none.
-fn mean_of(xs: impl Iterator<Item = f64>) -> f64 {
-    let (mut s, mut n) = (0.0, 0usize);
-    for x in xs {
-        s += x;
-        n += 1;
-    }
-    if n == 0 { f64::NAN } else { s / n as f64 }
-}
-
-impl Learner {
-    fn new(config: &TrainConfig, vec: &VecEnv, iterations: u64) -> Result<Self> {
-        let (obs, act) = (vec.observation_space(), vec.action_space());
-        Ok(match config.algo.as_str() {
-            "ppo" => {
-                let mut ppo = Ppo::new(config.ppo_config()?.clone(), obs, act, config.seed)?;
-                ppo.anneal_over(iterations);
-                Learner::Ppo(Box::new(ppo))
-            }
-            "dqn" => {
-                let cfg = config
-                    .dqn
-                    .clone()
-                    .ok_or_else(|| Error::Usage("no [dqn]".into()))?;
-                Learner::Dqn(Box::new(Dqn::new(cfg, obs, act, config.seed)?))
-            }
-            _ => {
-                let cfg = config
-                    .td3
-                    .clone()
-                    .ok_or_else(|| Error::Usage("no [td3]".into()))?;
-                Learner::Td3(Box::new(Td3::new(cfg, obs, act, config.seed)?))
-            }
-        })
-    }
-
-    fn load(
-        algo: &str,
-        ck: &Checkpoint,
-        obs: &metarl_core::Space,
-        act: &metarl_core::Space,
-    ) -> Result<Self> {
-        Ok(match algo {
-            "ppo" => Learner::Ppo(Box::new(Ppo::load(ck, "ppo", obs, act)?)),
-            "dqn" => Learner::Dqn(Box::new(Dqn::load(ck, "dqn", obs, act)?)),
-            _ => Learner::Td3(Box::new(Td3::load(ck, "td3", obs, act)?)),
-        })
-    }
-
-    fn save(&self, ck: &mut Checkpoint) -> Result<()> {
-        match self {
-            Learner::Ppo(l) => l.save(ck, "ppo"),
-            Learner::Dqn(l) => l.save(ck, "dqn"),
-            Learner::Td3(l) => l.save(ck, "td3"),
+/// A new learner for `config`'s run on `vec` (PPO anneals its learning rate over
+/// `iterations`).
+fn new_learner(config: &TrainConfig, vec: &VecEnv, iterations: u64) -> Result<Box<dyn Learner>> {
+    let (obs, act) = (vec.observation_space(), vec.action_space());
+    let missing = || Error::Usage(format!("no [{}] section", config.algo));
+    Ok(match config.algo {
+        Algo::Ppo => {
+            let mut ppo = Ppo::new(config.ppo_config()?.clone(), obs, act, config.seed)?;
+            ppo.anneal_over(iterations);
+            Box::new(ppo)
         }
-    }
-
-    fn global_step(&self) -> u64 {
-        match self {
-            Learner::Ppo(l) => l.counters().global_step,
-            Learner::Dqn(l) => l.counters().global_step,
-            Learner::Td3(l) => l.counters().global_step,
+        Algo::Dqn => {
+            let cfg = config.dqn.clone().ok_or_else(missing)?;
+            Box::new(Dqn::new(cfg, obs, act, config.seed)?)
         }
-    }
-
-    fn fingerprint(&self) -> u64 {
-        match self {
-            Learner::Ppo(l) => l.params().fingerprint(),
-            Learner::Dqn(l) => l.fingerprint(),
-            Learner::Td3(l) => l.fingerprint(),
+        Algo::Td3 => {
+            let cfg = config.td3.clone().ok_or_else(missing)?;
+            Box::new(Td3::new(cfg, obs, act, config.seed)?)
         }
-    }
-
-    fn evaluate(
-        &mut self,
-        env: &mut dyn Env,
-        episodes: usize,
-        seed: u64,
-        max_steps: usize,
-    ) -> Result<EvalStats> {
-        match self {
-            Learner::Ppo(l) => l.evaluate(env, episodes, seed, max_steps),
-            Learner::Dqn(l) => l.evaluate(env, episodes, seed, max_steps),
-            Learner::Td3(l) => l.evaluate(env, episodes, seed, max_steps),
-        }
-    }
-
-    /// One iteration: a PPO rollout and update, or `steps` environment steps of DQN or TD3.
-    fn iteration(&mut self, vec: &mut VecEnv, config: &TrainConfig) -> Result<IterationLog> {
-        let ep_stats = |eps: &[Episode]| {
-            [
-                mean_of(eps.iter().map(|e| e.0)),
-                mean_of(eps.iter().map(|e| e.1 as f64)),
-                mean_of(eps.iter().map(|e| f64::from(u8::from(e.2)))),
-            ]
-        };
-        let steps = config.steps_per_iteration();
-        match self {
-            Learner::Ppo(ppo) => {
-                let num_steps = config.ppo_config()?.num_steps;
-                let buf = ppo.collect(vec, num_steps)?;
-                let st = ppo.update(&buf)?;
-                let episodes: Vec<Episode> = buf
-                    .episodes
-                    .iter()
-                    .map(|e| (e.episode_return, e.length as u64, e.success))
-                    .collect();
-                let mut values = ep_stats(&episodes).to_vec();
-                values.extend([
-                    st.learning_rate,
-                    f64::NAN,
-                    st.policy_loss,
-                    st.value_loss,
-                    st.entropy,
-                    st.old_approx_kl,
-                    st.approx_kl,
-                    st.clipfrac,
-                    st.explained_variance,
-                    st.grad_norm,
-                ]);
-                Ok(IterationLog { episodes, values })
-            }
-            Learner::Dqn(dqn) => {
-                let env = vec.envs_mut()[0].as_mut();
-                let (mut episodes, mut updates) = (Vec::new(), Vec::new());
-                let mut epsilon = f64::NAN;
-                for _ in 0..steps {
-                    let out = dqn.step(env)?;
-                    epsilon = out.epsilon;
-                    if let Some(e) = out.episode {
-                        episodes.push((e.ret, e.length, e.success));
-                    }
-                    updates.extend(out.update);
-                }
-                let mut values = ep_stats(&episodes).to_vec();
-                values.extend([
-                    epsilon,
-                    f64::NAN,
-                    mean_of(updates.iter().map(|u| u.td_loss)),
-                    mean_of(updates.iter().map(|u| u.q_values)),
-                    mean_of(updates.iter().map(|u| u.grad_norm)),
-                ]);
-                Ok(IterationLog { episodes, values })
-            }
-            Learner::Td3(td3) => {
-                let env = vec.envs_mut()[0].as_mut();
-                let (mut episodes, mut updates) = (Vec::new(), Vec::new());
-                for _ in 0..steps {
-                    let out = td3.step(env)?;
-                    if let Some(e) = out.episode {
-                        episodes.push((e.ret, e.length, e.success));
-                    }
-                    updates.extend(out.update);
-                }
-                let c = |f: &dyn Fn(&metarl_algos::td3::CriticStats) -> f64| {
-                    mean_of(updates.iter().map(|u| f(&u.critic)))
-                };
-                let mut values = ep_stats(&episodes).to_vec();
-                values.extend([
-                    td3.config().learning_rate,
-                    f64::NAN,
-                    c(&|s| s.qf1_loss),
-                    c(&|s| s.qf2_loss),
-                    // CleanRL logs qf_loss / 2, the mean of the two critics' losses.
-                    c(&|s| (s.qf1_loss + s.qf2_loss) / 2.0),
-                    c(&|s| s.qf1_values),
-                    c(&|s| s.qf2_values),
-                    mean_of(updates.iter().filter_map(|u| u.actor.map(|a| a.actor_loss))),
-                ]);
-                Ok(IterationLog { episodes, values })
-            }
-        }
-    }
+    })
 }
 
 fn save_checkpoint(
     run: &RunDir,
-    learner: &Learner,
+    learner: &dyn Learner,
     vec: &VecEnv,
     state: &RunState,
     config: &TrainConfig,
@@ -848,7 +611,7 @@ fn save_checkpoint(
     ck.set_json("run", state)?;
     ck.set_meta(
         "config",
-        crate::config::to_toml_string(&strip_threads(config))?,
+        metarl_records::config::to_toml_string(&strip_threads(config))?,
     );
     ck.save(&run.file(CHECKPOINT))
 }
@@ -872,10 +635,10 @@ fn run_loop(
     let mut vec = build_vec(config, make)?;
     let iterations = config.iterations();
     let (mut learner, mut state) = match &ck {
-        None => (Learner::new(config, &vec, iterations)?, RunState::default()),
+        None => (new_learner(config, &vec, iterations)?, RunState::default()),
         Some(ck) => {
             let saved = ck.require_meta("config")?;
-            if saved != crate::config::to_toml_string(&strip_threads(config))? {
+            if saved != metarl_records::config::to_toml_string(&strip_threads(config))? {
                 return Err(Error::Usage(format!(
                     "{}: the checkpoint was written with a different configuration than {}; \
                      a resumed run must keep its config (only --threads may change)",
@@ -883,12 +646,9 @@ fn run_loop(
                     run.file("config.toml").display()
                 )));
             }
-            let learner = Learner::load(
-                &config.algo,
-                ck,
-                vec.observation_space(),
-                vec.action_space(),
-            )?;
+            let learner = config
+                .algo
+                .load(ck, vec.observation_space(), vec.action_space())?;
             let snap: VecEnvSnapshot = ck.json("vec_env")?;
             vec.restore(&snap)?;
             (learner, ck.json::<RunState>("run")?)
@@ -896,7 +656,7 @@ fn run_loop(
     };
     let mut metrics = Metrics::open(
         &run.path,
-        columns(&config.algo),
+        learner.columns().to_vec(),
         ck.as_ref().map(|_| state.iteration),
     )?;
     let mut recent: VecDeque<(f64, bool)> = state
@@ -904,27 +664,27 @@ fn run_loop(
         .iter()
         .map(|&(r, s)| (f64::from_bits(r), s))
         .collect();
-    let bar = progress::bar(iterations, &config.algo, opts.quiet);
+    let bar = progress::bar(iterations, config.algo.name(), opts.quiet);
     bar.set_position(state.iteration);
     let started = Instant::now();
-    let steps_at_start = learner.global_step();
+    let steps_at_start = learner.steps_done();
     let mut complete = state.iteration >= iterations;
     while state.iteration < iterations {
         if opts.stop_after.is_some_and(|s| state.iteration >= s) {
             break;
         }
         let t0 = Instant::now();
-        let before = learner.global_step();
-        let log = learner.iteration(&mut vec, config)?;
+        let before = learner.steps_done();
+        let log = learner.iterate(&mut vec, config.steps_per_iteration())?;
         state.iteration += 1;
         state.train_episodes += log.episodes.len() as u64;
         for e in &log.episodes {
-            recent.push_back((e.0, e.2));
+            recent.push_back((e.episode_return, e.success));
             if recent.len() > RECENT_WINDOW {
                 recent.pop_front();
             }
         }
-        let after = learner.global_step();
+        let after = learner.steps_done();
         let sps = (after - before) as f64 / t0.elapsed().as_secs_f64().max(1e-9);
         let mut row = vec![after as f64, state.iteration as f64];
         row.extend(log.values);
@@ -934,7 +694,7 @@ fn run_loop(
         bar.set_position(state.iteration);
         if state.iteration % config.checkpoint_every == 0 || state.iteration == iterations {
             state.recent = recent.iter().map(|&(r, s)| (r.to_bits(), s)).collect();
-            save_checkpoint(run, &learner, &vec, &state, config)?;
+            save_checkpoint(run, learner.as_ref(), &vec, &state, config)?;
         }
         complete = state.iteration >= iterations;
     }
@@ -954,11 +714,11 @@ fn run_loop(
     let k = recent.len().max(1) as f64;
     let wall = started.elapsed().as_secs_f64();
     let summary = TrainSummary {
-        algo: config.algo.clone(),
+        algo: config.algo,
         env: config.env_name()?.to_string(),
         seed: config.seed,
         iterations: state.iteration,
-        global_step: learner.global_step(),
+        global_step: learner.steps_done(),
         complete,
         train_episodes: state.train_episodes,
         recent_return: if recent.is_empty() {
@@ -970,7 +730,7 @@ fn run_loop(
         eval,
         params_fingerprint: hex(learner.fingerprint()),
         wall_seconds: wall,
-        sps: (learner.global_step() - steps_at_start) as f64 / wall.max(1e-9),
+        sps: (learner.steps_done() - steps_at_start) as f64 / wall.max(1e-9),
         run_dir: run.path.clone(),
     };
     if complete {
@@ -995,34 +755,24 @@ fn open_checkpoint(run_dir: &Path) -> Result<(TrainConfig, Checkpoint)> {
 /// The deterministic policy of a run folder's checkpoint, whichever learner trained it: PPO's
 /// mean action clipped into the box (or its most likely class), TD3's actor, DQN's greedy
 /// action. What `env ... rollout`, `env reach render` and Python's `load_run` play.
-pub struct RunPolicy(Learner);
+pub struct RunPolicy(Box<dyn Learner>);
 
 impl RunPolicy {
     /// The learner that trained it: `ppo`, `dqn` or `td3`.
     pub fn algo(&self) -> &'static str {
-        match &self.0 {
-            Learner::Ppo(_) => "ppo",
-            Learner::Dqn(_) => "dqn",
-            Learner::Td3(_) => "td3",
-        }
+        self.0.algo().name()
     }
 
     /// Deterministic actions for `obs` (`rows * obs_dim`, raw observations as the env gives
     /// them; a PPO learner applies its own normalisation statistics without updating them).
     pub fn act(&mut self, obs: &[f32]) -> Result<ActionBatch> {
-        match &mut self.0 {
-            Learner::Ppo(l) => l.act_deterministic(obs),
-            Learner::Dqn(l) => Ok(ActionBatch::Discrete(l.greedy_actions(obs)?)),
-            Learner::Td3(l) => Ok(ActionBatch::Continuous(l.act_deterministic(obs)?)),
-        }
+        self.0.act(obs)
     }
 
     /// The PPO learner, if PPO trained the run (its parameters and statistics).
     pub fn ppo(&self) -> Option<&Ppo> {
-        match &self.0 {
-            Learner::Ppo(l) => Some(l),
-            _ => None,
-        }
+        let any: &dyn std::any::Any = self.0.as_ref();
+        any.downcast_ref::<Ppo>()
     }
 
     /// Fingerprint of the learner's parameters (as `metarl train` prints it).
@@ -1035,12 +785,9 @@ impl RunPolicy {
 pub fn load_policy(run_dir: &Path) -> Result<(TrainConfig, RunPolicy)> {
     let (config, ck) = open_checkpoint(run_dir)?;
     let env = config.make_env()?;
-    let learner = Learner::load(
-        &config.algo,
-        &ck,
-        env.observation_space(),
-        env.action_space(),
-    )?;
+    let learner = config
+        .algo
+        .load(&ck, env.observation_space(), env.action_space())?;
     Ok((config, RunPolicy(learner)))
 }
 
@@ -1049,12 +796,9 @@ pub fn load_policy(run_dir: &Path) -> Result<(TrainConfig, RunPolicy)> {
 pub fn eval_run(run_dir: &Path, episodes: usize, seed: u64) -> Result<EvalStats> {
     let (config, ck) = open_checkpoint(run_dir)?;
     let mut env = config.make_env()?;
-    let mut learner = Learner::load(
-        &config.algo,
-        &ck,
-        env.observation_space(),
-        env.action_space(),
-    )?;
+    let mut learner = config
+        .algo
+        .load(&ck, env.observation_space(), env.action_space())?;
     let max_steps = env.max_episode_steps().unwrap_or(1000);
     learner.evaluate(env.as_mut(), episodes, seed, max_steps)
 }
@@ -1286,10 +1030,10 @@ mod tests {
     #[test]
     fn shipped_configs_hold_the_defaults() {
         let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs");
-        for algo in ALGOS {
+        for algo in Algo::ALL {
             let layer = Layer::from_file(&dir.join(format!("{algo}.toml"))).unwrap();
             let cfg = resolve_config(&[layer]).unwrap();
-            let mut want = TrainConfig::defaults_for(algo).unwrap();
+            let mut want = TrainConfig::defaults_for(algo);
             if let Some(d) = &mut want.dqn {
                 d.total_timesteps = want.total_steps;
             }

@@ -17,9 +17,6 @@
 //! count run the rest: `metrics.csv` is rewritten from the checkpoint's rows first, and
 //! TensorBoard events after a resume go to `resume-<k>/`.
 
-use crate::config::{Layer, resolve};
-use crate::metrics::MetricsLogger;
-use crate::run::RunDir;
 use metarl_algos::ppo::PpoConfig;
 use metarl_core::validate::{Validate, at_least, one_of};
 use metarl_core::{Error, Result, Task};
@@ -29,6 +26,9 @@ use metarl_meta::{
     LocalExecutor, MetaLearner, MetaParams, PpoInner, Reptile, ReptileConfig, ReptileStep,
 };
 use metarl_nn::Checkpoint;
+use metarl_records::config::{Layer, resolve};
+use metarl_records::metrics::MetricsLogger;
+use metarl_records::run::RunDir;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -436,9 +436,9 @@ pub fn resume(
     let ck_path = run.file(CHECKPOINT);
     let (history, wall) = if ck_path.exists() {
         let ck = Checkpoint::load(&ck_path)?;
-        crate::run::warn_if_other_kernels(&ck);
+        metarl_records::run::warn_if_other_kernels(&ck);
         let saved = ck.require_meta("config")?;
-        if saved != crate::config::to_toml_string(&strip_driving(config))? {
+        if saved != metarl_records::config::to_toml_string(&strip_driving(config))? {
             return Err(Error::Usage(format!(
                 "{}: the checkpoint was written with a different configuration than {}; a \
                  resumed run must keep its config (only threads, executor, ray_address and \
@@ -548,7 +548,7 @@ fn save_checkpoint(
     learner.checkpoint(&mut ck, PREFIX)?;
     ck.set_meta(
         "config",
-        crate::config::to_toml_string(&strip_driving(config))?,
+        metarl_records::config::to_toml_string(&strip_driving(config))?,
     );
     ck.set_json("history", &history)?;
     ck.set_json("wall_seconds", &wall)?;
@@ -571,7 +571,7 @@ fn drive(
     let mut error = None;
     // A bar for a person at a terminal; without one (logs, pipes, the Python driver) a line per
     // iteration, unless quiet.
-    let bar = crate::progress::bar(config.iterations, learner.name(), opts.quiet);
+    let bar = metarl_records::progress::bar(config.iterations, learner.name(), opts.quiet);
     bar.set_position(learner.iteration());
     while learner.iteration() < config.iterations {
         if opts.stop_after.is_some_and(|s| learner.iteration() >= s) {

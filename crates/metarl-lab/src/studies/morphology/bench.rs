@@ -64,7 +64,7 @@ pub fn bench_mql(
         updates_per_second: (mql.counters().updates - u0) as f64 / dt,
         params_fingerprint: format!(
             "{:016x}",
-            metarl_algos::fingerprint(&[&mql.nets().flat_params()])
+            metarl_nn::params::fingerprint(&[&mql.nets().flat_params()])
         ),
     })
 }

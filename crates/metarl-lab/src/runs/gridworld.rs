@@ -2,21 +2,23 @@
 //! SARSA into a run folder (metrics, TensorBoard, summary, GIF/PNG of the Q-table), and compare
 //! exploration strategies.
 
-use crate::config::{Layer, parse_value, resolve};
-use crate::draw::{self, Canvas, GifWriter};
-use crate::metrics::MetricsLogger;
-use crate::progress;
-use crate::run::RunDir;
+use metarl_algos::tabular::Judge;
 use metarl_algos::tabular::{
     EpisodeEnd, Exploration, ExplorationConfig, LearnerConfig, Solution, SolveMethod, StepSize,
-    TabularAlgo, TabularLearner, expected_return, optimal_action_mask, solve,
+    TabularAlgo, TabularLearner, expected_return, solve,
 };
 use metarl_core::tabular::TabularMdp;
 use metarl_core::validate::{self, Validate};
 use metarl_core::{Error, Result};
+use metarl_draw::canvas::GifWriter;
+use metarl_draw::qtable::{color_scale, draw_q_table};
 use metarl_envs::gridworld::{
     ACTION_ARROWS, ACTION_NAMES, Cell, GridParams, Gridworld, SCENARIOS, load_map_file, scenario,
 };
+use metarl_records::config::{Layer, parse_value, resolve};
+use metarl_records::metrics::MetricsLogger;
+use metarl_records::progress;
+use metarl_records::run::RunDir;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -294,58 +296,6 @@ impl LearnSummary {
     }
 }
 
-/// Precomputed comparison of a Q-table against the exact solution.
-pub struct Judge {
-    sol: Solution,
-    mask: Vec<Vec<bool>>,
-    nonterminal: Vec<usize>,
-}
-
-impl Judge {
-    /// Solves the world once.
-    pub fn new(world: &Gridworld) -> Self {
-        let sol = solve(world, SolveMethod::ValueIteration);
-        let mask = optimal_action_mask(world, &sol);
-        let nonterminal = (0..world.n_states())
-            .filter(|s| !world.is_terminal(*s))
-            .collect();
-        Judge {
-            sol,
-            mask,
-            nonterminal,
-        }
-    }
-
-    /// The exact solution.
-    pub fn solution(&self) -> &Solution {
-        &self.sol
-    }
-
-    /// max |Q - Q*| over non-terminal pairs.
-    pub fn q_error(&self, q: &[f64]) -> f64 {
-        let mut m: f64 = 0.0;
-        for &s in &self.nonterminal {
-            for a in 0..4 {
-                m = m.max((q[s * 4 + a] - self.sol.q[s * 4 + a]).abs());
-            }
-        }
-        m
-    }
-
-    /// (agreement fraction, worst regret) of a greedy policy.
-    pub fn policy_quality(&self, policy: &[usize]) -> (f64, f64) {
-        let mut good = 0;
-        let mut regret: f64 = 0.0;
-        for &s in &self.nonterminal {
-            if self.mask[s][policy[s]] {
-                good += 1;
-            }
-            regret = regret.max(self.sol.v[s] - self.sol.q[s * 4 + policy[s]]);
-        }
-        (good as f64 / self.nonterminal.len().max(1) as f64, regret)
-    }
-}
-
 fn frame_schedule(episodes: u64, frames: u64) -> Vec<u64> {
     // Geometric spacing: early episodes change the table most, so they get more frames.
     let mut at: Vec<u64> = (0..frames)
@@ -483,7 +433,7 @@ pub fn learn(resolved: &Resolved, opts: &LearnOptions) -> Result<LearnSummary> {
         run_dir: run.path.display().to_string(),
     };
     run.write_summary(&summary)?;
-    let scale = color_scale(judge.solution(), learner.q());
+    let scale = color_scale(&judge.solution().q, learner.q());
     let label = format!("{} {}", world.name, algo_label(cfg.algo));
     if let Some(path) = &opts.gif {
         let first = draw_q_table(
@@ -529,174 +479,6 @@ fn footer(episode: u64, cfg: &GridworldConfig, exploration: f64) -> String {
         Exploration::Ucb => format!("ucb c {}", cfg.exploration.ucb_c),
     };
     format!("episode {episode}/{}\n{what}", cfg.episodes)
-}
-
-/// The colour scale for Q-table pictures: the largest |Q*|, so colours mean the same in every
-/// frame and match the exact solution's range.
-pub fn color_scale(sol: &Solution, q: &[f64]) -> f64 {
-    let m = sol
-        .q
-        .iter()
-        .chain(q.iter())
-        .filter(|v| v.is_finite())
-        .fold(0.0f64, |m, v| m.max(v.abs()));
-    if m > 0.0 { m } else { 1.0 }
-}
-
-/// Side of a cell in [`draw_q_table`]'s pictures, pixels.
-pub const CELL: i64 = 64;
-const MARGIN: i64 = 8;
-const HEADER: i64 = 26;
-const FOOTER: i64 = 50;
-
-/// Width and height of [`draw_q_table`]'s picture of `world`.
-pub fn q_table_size(world: &Gridworld) -> (usize, usize) {
-    let (h, w) = (world.map.height as i64, world.map.width as i64);
-    let width = (w * CELL + 2 * MARGIN).max(260);
-    (
-        width as usize,
-        (h * CELL + HEADER + FOOTER + MARGIN) as usize,
-    )
-}
-
-/// Top-left pixel of cell (`row`, `col`) in [`draw_q_table`]'s picture of `world`.
-pub fn cell_origin(world: &Gridworld, row: usize, col: usize) -> (i64, i64) {
-    let (width, _) = q_table_size(world);
-    let x_off = (width as i64 - world.map.width as i64 * CELL) / 2;
-    (x_off + col as i64 * CELL, HEADER + row as i64 * CELL)
-}
-
-/// Draws a Q-table: each cell split into four triangles coloured by Q(s, a) on a diverging
-/// scale (red negative, blue positive), the greedy action as an arrow, walls, terminals with
-/// their rewards, bonus cells outlined, a title, and a footer of up to two lines (split at
-/// `\n`) with the colour legend beside the second.
-pub fn draw_q_table(world: &Gridworld, q: &[f64], scale: f64, title: &str, footer: &str) -> Canvas {
-    let (h, w) = (world.map.height as i64, world.map.width as i64);
-    let (width, height) = q_table_size(world);
-    let mut c = Canvas::new(width, height, draw::BG);
-    let width = width as i64;
-    let x_off = (width - w * CELL) / 2;
-    c.text(MARGIN, 8, title, 2, draw::INK);
-    for r in 0..h {
-        for col in 0..w {
-            let (x0, y0) = (x_off + col * CELL, HEADER + r * CELL);
-            draw_cell(&mut c, world, q, scale, r as usize, col as usize, x0, y0);
-        }
-    }
-    // Grid outline.
-    for r in 0..=h {
-        let y = HEADER + r * CELL;
-        c.fill_rect(x_off, y, x_off + w * CELL + 1, y + 1, draw::INK);
-    }
-    for col in 0..=w {
-        let x = x_off + col * CELL;
-        c.fill_rect(x, HEADER, x + 1, HEADER + h * CELL + 1, draw::INK);
-    }
-    // Footer: the episode line, then the exploration value and the colour legend.
-    let fy = HEADER + h * CELL + 8;
-    let (line1, line2) = footer.split_once('\n').unwrap_or((footer, ""));
-    c.text(MARGIN, fy, line1, 2, draw::INK);
-    let y2 = fy + 20;
-    let used = MARGIN + c.text(MARGIN, y2, line2, 2, draw::INK);
-    let label = format!("{scale:.2}");
-    let lw = 48;
-    let legend_w = lw + Canvas::text_width(&label, 1) * 2 + 16;
-    let lx = width - MARGIN - legend_w;
-    if lx > used + 8 {
-        c.text(lx, y2 + 4, &format!("-{label}"), 1, draw::INK);
-        let bx = lx + Canvas::text_width(&label, 1) + 10;
-        for i in 0..lw {
-            let v = (i as f64 / (lw - 1) as f64 * 2.0 - 1.0) * scale;
-            c.fill_rect(bx + i, y2, bx + i + 1, y2 + 14, draw::scale_index(v, scale));
-        }
-        c.text(bx + lw + 3, y2 + 4, &format!("+{label}"), 1, draw::INK);
-    }
-    c
-}
-
-#[allow(clippy::too_many_arguments)]
-fn draw_cell(
-    c: &mut Canvas,
-    world: &Gridworld,
-    q: &[f64],
-    scale: f64,
-    r: usize,
-    col: usize,
-    x0: i64,
-    y0: i64,
-) {
-    let (xf, yf, cf) = (x0 as f64, y0 as f64, CELL as f64);
-    let centre = (xf + cf / 2.0, yf + cf / 2.0);
-    let Some(s) = world.state_at(r, col) else {
-        c.fill_rect(x0, y0, x0 + CELL, y0 + CELL, draw::WALL);
-        return;
-    };
-    let cell = world.cell_type(s);
-    if cell.is_terminal() {
-        let (fill, reward) = if cell == Cell::Goal {
-            (draw::GOAL, world.params.goal_reward)
-        } else {
-            (draw::PIT, world.params.pit_reward)
-        };
-        c.fill_rect(x0, y0, x0 + CELL, y0 + CELL, fill);
-        let label = format!("{reward:+}");
-        let tw = Canvas::text_width(&label, 2);
-        c.text(
-            x0 + (CELL - tw) / 2,
-            y0 + CELL / 2 - 7,
-            &label,
-            2,
-            draw::WHITE,
-        );
-        return;
-    }
-    let corners = [(xf, yf), (xf + cf, yf), (xf + cf, yf + cf), (xf, yf + cf)];
-    // Triangle a has the cell edge in direction a: up = top edge, right, down, left.
-    let edges = [(0, 1), (1, 2), (2, 3), (3, 0)];
-    for (a, (i, j)) in edges.iter().enumerate() {
-        let color = draw::scale_index(q[s * 4 + a], scale);
-        c.fill_triangle([corners[*i], corners[*j], centre], color);
-    }
-    c.line(corners[0], corners[2], 1.0, draw::GRID);
-    c.line(corners[1], corners[3], 1.0, draw::GRID);
-    if cell == Cell::Bonus {
-        for k in 0..3 {
-            let k = k as i64;
-            c.fill_rect(x0 + k, y0 + k, x0 + CELL - k, y0 + k + 1, draw::BONUS);
-            c.fill_rect(
-                x0 + k,
-                y0 + CELL - k - 1,
-                x0 + CELL - k,
-                y0 + CELL - k,
-                draw::BONUS,
-            );
-            c.fill_rect(x0 + k, y0 + k, x0 + k + 1, y0 + CELL - k, draw::BONUS);
-            c.fill_rect(
-                x0 + CELL - k - 1,
-                y0 + k,
-                x0 + CELL - k,
-                y0 + CELL - k,
-                draw::BONUS,
-            );
-        }
-    }
-    if cell == Cell::Start {
-        c.text(x0 + 4, y0 + 4, "S", 1, draw::INK);
-    }
-    let row = &q[s * 4..s * 4 + 4];
-    if row.iter().any(|v| *v != row[0]) {
-        let mut best = 0;
-        for a in 1..4 {
-            if row[a] > row[best] {
-                best = a;
-            }
-        }
-        let d = [(0.0, -1.0), (1.0, 0.0), (0.0, 1.0), (-1.0, 0.0)][best];
-        let len = cf * 0.28;
-        let from = (centre.0 - d.0 * len * 0.6, centre.1 - d.1 * len * 0.6);
-        let to = (centre.0 + d.0 * len, centre.1 + d.1 * len);
-        c.arrow(from, to, 3.0, draw::INK);
-    }
 }
 
 /// Draws the world in the terminal, with a legend.

@@ -11,15 +11,16 @@
 //! stepped environment itself needs no drawing code and vectorised copies can be drawn the
 //! same way.
 
-use crate::draw::{self, Canvas};
+use crate::canvas::{self, Canvas};
 use metarl_core::{Env, Error, Result};
-use metarl_envs::cartpole::{CartPole, CartPoleConfig, X_THRESHOLD};
-use metarl_envs::gridworld::{GridworldConfig, GridworldEnv};
-use metarl_envs::nav2d::{Nav2d, Nav2dConfig};
-use metarl_envs::pendulum::{Pendulum, PendulumConfig};
+use metarl_envs::cartpole::{CartPole, X_THRESHOLD};
+use metarl_envs::gridworld::GridworldEnv;
+use metarl_envs::nav2d::Nav2d;
+use metarl_envs::pendulum::Pendulum;
 use metarl_envs::reach::kinematics::{self, Vec3};
-use metarl_envs::reach::{Point3dEnv, ReachConfig, ReachEnv};
-use serde::de::DeserializeOwned;
+use metarl_envs::reach::{Point3dEnv, ReachEnv};
+use metarl_envs::registry::{self, Picture};
+use std::any::Any;
 
 /// Frame size of [`reach`] and [`point3d`] (two panels side by side).
 pub const REACH_SIZE: (usize, usize) = (720, 400);
@@ -82,7 +83,7 @@ struct ReachScene<'a> {
 
 fn two_views(s: &ReachScene<'_>, title: &str, bottom: &str) -> Canvas {
     let (width, height) = REACH_SIZE;
-    let mut c = Canvas::new(width, height, draw::BG);
+    let mut c = Canvas::new(width, height, canvas::BG);
     let base = kinematics::BASE_POSITION;
     let col_r = kinematics::BASE_COLUMN_RADIUS;
     // Table (side view) and base column footprint (top view).
@@ -92,34 +93,39 @@ fn two_views(s: &ReachScene<'_>, title: &str, bottom: &str) -> Canvas {
         table_y as i64,
         width as i64,
         table_y as i64 + 3,
-        draw::WALL,
+        canvas::WALL,
     );
     let (a, b) = (
         to_px(1, base[0] - col_r, base[2] + kinematics::BASE_COLUMN_HEIGHT),
         to_px(1, base[0] + col_r, base[2]),
     );
-    c.fill_rect(a.0 as i64, a.1 as i64, b.0 as i64, b.1 as i64, draw::GRID);
-    disc(&mut c, to_px(0, base[0], base[1]), PPM * col_r, draw::GRID);
+    c.fill_rect(a.0 as i64, a.1 as i64, b.0 as i64, b.1 as i64, canvas::GRID);
+    disc(
+        &mut c,
+        to_px(0, base[0], base[1]),
+        PPM * col_r,
+        canvas::GRID,
+    );
     let radius = PPM * s.success_radius;
     for k in 0..2 {
         for d in s.distractors {
-            disc(&mut c, project(k, d), radius * 0.6, draw::PIT);
+            disc(&mut c, project(k, d), radius * 0.6, canvas::PIT);
         }
-        disc(&mut c, project(k, &s.target), radius, draw::GOAL);
+        disc(&mut c, project(k, &s.target), radius, canvas::GOAL);
         match s.arm {
             Some(points) => {
                 for w in points.windows(2) {
-                    c.line(project(k, &w[0]), project(k, &w[1]), 6.0, draw::INK);
-                    c.line(project(k, &w[0]), project(k, &w[1]), 3.0, draw::AGENT);
+                    c.line(project(k, &w[0]), project(k, &w[1]), 6.0, canvas::INK);
+                    c.line(project(k, &w[0]), project(k, &w[1]), 3.0, canvas::AGENT);
                 }
                 for p in &points[..kinematics::TIP_POINT] {
-                    disc(&mut c, project(k, p), 3.0, draw::INK);
+                    disc(&mut c, project(k, p), 3.0, canvas::INK);
                 }
-                disc(&mut c, project(k, &s.tip), 4.0, draw::SERIES[0]);
+                disc(&mut c, project(k, &s.tip), 4.0, canvas::SERIES[0]);
             }
             None => {
-                disc(&mut c, project(k, &s.tip), 7.0, draw::INK);
-                disc(&mut c, project(k, &s.tip), 5.0, draw::AGENT);
+                disc(&mut c, project(k, &s.tip), 7.0, canvas::INK);
+                disc(&mut c, project(k, &s.tip), 5.0, canvas::AGENT);
             }
         }
     }
@@ -127,18 +133,18 @@ fn two_views(s: &ReachScene<'_>, title: &str, bottom: &str) -> Canvas {
         (width as f64 / 2.0, PANEL_TOP),
         (width as f64 / 2.0, height as f64),
         1.0,
-        draw::GRID,
+        canvas::GRID,
     );
-    c.text(10, 8, title, 2, draw::INK);
-    c.text(10, 28, "top view (x right, y up)", 1, draw::INK);
+    c.text(10, 8, title, 2, canvas::INK);
+    c.text(10, 28, "top view (x right, y up)", 1, canvas::INK);
     c.text(
         width as i64 / 2 + 10,
         28,
         "side view (x right, z up)",
         1,
-        draw::INK,
+        canvas::INK,
     );
-    c.text(10, height as i64 - 14, bottom, 1, draw::INK);
+    c.text(10, height as i64 - 14, bottom, 1, canvas::INK);
     c
 }
 
@@ -183,7 +189,7 @@ pub fn point3d(env: &Point3dEnv, title: &str, status: &str) -> Canvas {
 /// drawn at the border).
 pub fn nav2d(env: &Nav2d, title: &str) -> Canvas {
     let (w, h) = SQUARE_SIZE;
-    let mut c = Canvas::new(w, h, draw::BG);
+    let mut c = Canvas::new(w, h, canvas::BG);
     let (top, side) = (40.0, h as f64 - 60.0);
     let ppu = side / 2.0;
     let x0 = (w as f64 - side) / 2.0;
@@ -200,16 +206,26 @@ pub fn nav2d(env: &Nav2d, title: &str) -> Canvas {
         ((b.0, b.1), (a.0, b.1)),
         ((a.0, b.1), (a.0, a.1)),
     ] {
-        c.line(p, q, 1.0, draw::GRID);
+        c.line(p, q, 1.0, canvas::GRID);
     }
-    c.line(to_px([-1.0, 0.0]), to_px([1.0, 0.0]), 1.0, draw::LIGHT_GRID);
-    c.line(to_px([0.0, -1.0]), to_px([0.0, 1.0]), 1.0, draw::LIGHT_GRID);
+    c.line(
+        to_px([-1.0, 0.0]),
+        to_px([1.0, 0.0]),
+        1.0,
+        canvas::LIGHT_GRID,
+    );
+    c.line(
+        to_px([0.0, -1.0]),
+        to_px([0.0, 1.0]),
+        1.0,
+        canvas::LIGHT_GRID,
+    );
     let r = (ppu * env.config().success_radius).max(4.0);
-    disc(&mut c, to_px(env.goal()), r, draw::GOAL);
-    disc(&mut c, to_px(env.position()), 7.0, draw::INK);
-    disc(&mut c, to_px(env.position()), 5.0, draw::AGENT);
+    disc(&mut c, to_px(env.goal()), r, canvas::GOAL);
+    disc(&mut c, to_px(env.position()), 7.0, canvas::INK);
+    disc(&mut c, to_px(env.position()), 5.0, canvas::AGENT);
     let (p, g) = (env.position(), env.goal());
-    c.text(10, 8, title, 2, draw::INK);
+    c.text(10, 8, title, 2, canvas::INK);
     c.text(
         10,
         h as i64 - 14,
@@ -220,7 +236,7 @@ pub fn nav2d(env: &Nav2d, title: &str) -> Canvas {
             (p[0] - g[0]).hypot(p[1] - g[1])
         ),
         1,
-        draw::INK,
+        canvas::INK,
     );
     c
 }
@@ -228,21 +244,21 @@ pub fn nav2d(env: &Nav2d, title: &str) -> Canvas {
 /// The pendulum's rod from its pivot, angle 0 pointing up ([`SQUARE_SIZE`]).
 pub fn pendulum(env: &Pendulum, title: &str) -> Canvas {
     let (w, h) = SQUARE_SIZE;
-    let mut c = Canvas::new(w, h, draw::BG);
+    let mut c = Canvas::new(w, h, canvas::BG);
     let (theta, theta_dot) = env.state();
     let pivot = (w as f64 / 2.0, h as f64 / 2.0 + 10.0);
     let len = 140.0;
     let end = (pivot.0 + len * theta.sin(), pivot.1 - len * theta.cos());
-    c.line(pivot, end, 18.0, draw::INK);
-    c.line(pivot, end, 12.0, draw::AGENT);
-    disc(&mut c, pivot, 5.0, draw::INK);
-    c.text(10, 8, title, 2, draw::INK);
+    c.line(pivot, end, 18.0, canvas::INK);
+    c.line(pivot, end, 12.0, canvas::AGENT);
+    disc(&mut c, pivot, 5.0, canvas::INK);
+    c.text(10, 8, title, 2, canvas::INK);
     c.text(
         10,
         h as i64 - 14,
         &format!("angle {theta:+.3} rad  velocity {theta_dot:+.3} rad/s"),
         1,
-        draw::INK,
+        canvas::INK,
     );
     c
 }
@@ -251,14 +267,14 @@ pub fn pendulum(env: &Pendulum, title: &str) -> Canvas {
 /// twice the termination distance).
 pub fn cartpole(env: &CartPole, title: &str) -> Canvas {
     let (w, h) = CARTPOLE_SIZE;
-    let mut c = Canvas::new(w, h, draw::BG);
+    let mut c = Canvas::new(w, h, canvas::BG);
     let [x, _, theta, _] = env.state();
     let scale = w as f64 / (2.0 * X_THRESHOLD);
     let track = h as f64 * 0.7;
-    c.line((0.0, track), (w as f64, track), 1.0, draw::INK);
+    c.line((0.0, track), (w as f64, track), 1.0, canvas::INK);
     for edge in [-X_THRESHOLD, X_THRESHOLD] {
         let px = w as f64 / 2.0 + scale * edge;
-        c.line((px, track - 20.0), (px, track + 20.0), 2.0, draw::PIT);
+        c.line((px, track - 20.0), (px, track + 20.0), 2.0, canvas::PIT);
     }
     let cx = w as f64 / 2.0 + scale * x;
     let (cw, ch) = (50.0, 30.0);
@@ -267,21 +283,21 @@ pub fn cartpole(env: &CartPole, title: &str) -> Canvas {
         (track - ch / 2.0).round() as i64,
         (cx + cw / 2.0).round() as i64,
         (track + ch / 2.0).round() as i64,
-        draw::INK,
+        canvas::INK,
     );
     let pivot = (cx, track - ch / 4.0);
     // The pole is 1 m long (Gymnasium's half-length 0.5).
     let len = scale * 1.0;
     let tip = (pivot.0 + len * theta.sin(), pivot.1 - len * theta.cos());
-    c.line(pivot, tip, 10.0, draw::AGENT);
-    disc(&mut c, pivot, 5.0, draw::SERIES[0]);
-    c.text(10, 8, title, 2, draw::INK);
+    c.line(pivot, tip, 10.0, canvas::AGENT);
+    disc(&mut c, pivot, 5.0, canvas::SERIES[0]);
+    c.text(10, 8, title, 2, canvas::INK);
     c.text(
         10,
         h as i64 - 14,
         &format!("x {x:+.3} m  angle {theta:+.3} rad"),
         1,
-        draw::INK,
+        canvas::INK,
     );
     c
 }
@@ -295,21 +311,21 @@ pub fn gridworld(env: &GridworldEnv, title: &str, footer: &str) -> Canvas {
         metarl_core::tabular::TabularMdp::n_states(world)
             * metarl_envs::gridworld::N_ACTIONS
     ];
-    let mut c = crate::gridworld::draw_q_table(world, &q, 1.0, title, footer);
+    let mut c = crate::qtable::draw_q_table(world, &q, 1.0, title, footer);
     let (r, col) = world.cell_of(env.state());
-    let (x, y) = crate::gridworld::cell_origin(world, r, col);
-    let half = crate::gridworld::CELL as f64 / 2.0;
+    let (x, y) = crate::qtable::cell_origin(world, r, col);
+    let half = crate::qtable::CELL as f64 / 2.0;
     disc(
         &mut c,
         (x as f64 + half, y as f64 + half),
         half * 0.45,
-        draw::INK,
+        canvas::INK,
     );
     disc(
         &mut c,
         (x as f64 + half, y as f64 + half),
         half * 0.35,
-        draw::AGENT,
+        canvas::AGENT,
     );
     c
 }
@@ -320,7 +336,7 @@ pub use loco::LocoView;
 /// The MuJoCo bodies as stick drawings (no GL context is needed).
 #[cfg(feature = "mujoco")]
 mod loco {
-    use crate::draw::{self, Canvas};
+    use crate::canvas::{self, Canvas};
     use metarl_envs::mujoco::Capsule;
 
     /// Side view for the planar cheetah; a slightly raised oblique view for the ant.
@@ -374,18 +390,18 @@ mod loco {
         /// Draws the capsules; with `follow = Some(x)` the camera tracks the root at world x
         /// and ground ticks every 0.5 m show the motion.
         pub fn draw(&self, caps: &[Capsule], follow: Option<f64>) -> Canvas {
-            let mut c = Canvas::new(self.w, self.h, draw::BG);
+            let mut c = Canvas::new(self.w, self.h, canvas::BG);
             let centre = follow.map_or(self.centre, |x| x);
             let cx = self.w as f64 / 2.0 - self.ppm * centre;
             let (ppm, ground) = (self.ppm, self.ground);
             let to_px = |(x, z): (f64, f64)| (cx + ppm * x, ground - ppm * z);
-            c.line((0.0, ground), (self.w as f64, ground), 2.0, draw::GRID);
+            c.line((0.0, ground), (self.w as f64, ground), 2.0, canvas::GRID);
             if follow.is_some() {
                 let half = self.w as f64 / (2.0 * ppm);
                 let mut t = ((centre - half) / 0.5).floor() * 0.5;
                 while t <= centre + half {
                     let x = cx + ppm * t;
-                    c.line((x, ground), (x, ground + 8.0), 2.0, draw::GRID);
+                    c.line((x, ground), (x, ground + 8.0), 2.0, canvas::GRID);
                     t += 0.5;
                 }
             }
@@ -395,15 +411,15 @@ mod loco {
             for k in order {
                 let (a, b) = (to_px(project(self.ant, k.a)), to_px(project(self.ant, k.b)));
                 let t = 2.0 * k.radius * ppm;
-                c.line(a, b, t, draw::INK);
-                c.line(a, b, (t - 4.0).max(1.0), draw::AGENT);
+                c.line(a, b, t, canvas::INK);
+                c.line(a, b, (t - 4.0).max(1.0), canvas::AGENT);
             }
             c.text(
                 12,
                 self.h as i64 - 22,
                 "stick drawing: MuJoCo offscreen renderer unavailable (no GL)",
                 1,
-                draw::INK,
+                canvas::INK,
             );
             c
         }
@@ -411,111 +427,65 @@ mod loco {
 
     /// The title line of a MuJoCo picture.
     pub fn caption(c: &mut Canvas, title: &str) {
-        c.text(12, 12, title, 2, draw::INK);
+        c.text(12, 12, title, 2, canvas::INK);
     }
 }
 
 #[cfg(feature = "mujoco")]
 pub use loco::caption as loco_caption;
 
-/// A concrete environment [`Renderer`] draws.
-enum Body {
-    Reach(Box<ReachEnv>),
-    Point3d(Box<Point3dEnv>),
-    Nav2d(Nav2d),
-    Pendulum(Pendulum),
-    CartPole(CartPole),
-    Gridworld(Box<GridworldEnv>),
-    #[cfg(feature = "mujoco")]
-    Loco {
-        env: Box<metarl_envs::mujoco::Locomotion>,
-        /// Fitted to the first frame after a task change (leg scales change the size).
-        view: Option<LocoView>,
-    },
-}
-
 /// Draws frames of any registry environment: `Renderer::new(name, options)` with the same
 /// name and `[env]` options as `registry::make`, then [`Renderer::frame`] of an environment
-/// built from them.
+/// built from them. Which picture it draws comes from the environment table
+/// ([`registry::Picture`]).
 pub struct Renderer {
     name: String,
-    body: Body,
+    picture: Picture,
+    /// The renderer's own copy of the environment, built by the registry; `frame` copies the
+    /// drawn environment's task and state into it.
+    twin: Box<dyn Env>,
+    /// The MuJoCo follow camera, fitted to the first frame after a task change (leg scales
+    /// change the size).
+    #[cfg(feature = "mujoco")]
+    view: Option<LocoView>,
 }
 
-fn read<T: DeserializeOwned>(name: &str, options: &toml::Table) -> Result<T> {
-    toml::Value::Table(options.clone())
-        .try_into()
-        .map_err(|e: toml::de::Error| {
-            Error::Usage(format!("[env] options of `{name}`: {}", e.message().trim()))
-        })
+/// The twin as its concrete type (the registry built it for this picture, so this holds).
+fn concrete<'a, T: 'static>(twin: &'a mut dyn Env, name: &str) -> Result<&'a mut T> {
+    let any: &mut dyn Any = twin;
+    any.downcast_mut::<T>().ok_or_else(|| {
+        Error::Other(format!(
+            "renderer: the registry's `{name}` is not a {}",
+            std::any::type_name::<T>()
+        ))
+    })
 }
 
 impl Renderer {
-    /// A renderer for registry environment `name` with `options` (the target of `reach` and
-    /// `point3d` is taken from the drawn environment's task).
+    /// A renderer for registry environment `name` with `options`.
     pub fn new(name: &str, options: &toml::Table) -> Result<Renderer> {
-        let mut opts = options.clone();
-        let body = match name {
-            "reach" | "point3d" => {
-                opts.remove("target");
-                let cfg: ReachConfig = read(name, &opts)?;
-                if name == "reach" {
-                    Body::Reach(Box::new(ReachEnv::new(cfg)?))
-                } else {
-                    Body::Point3d(Box::new(Point3dEnv::new(cfg)?))
-                }
-            }
-            "nav2d" => Body::Nav2d(Nav2d::new(read::<Nav2dConfig>(name, &opts)?)?),
-            "pendulum" => Body::Pendulum(Pendulum::new(read::<PendulumConfig>(name, &opts)?)?),
-            "cartpole" => Body::CartPole(CartPole::new(read::<CartPoleConfig>(name, &opts)?)?),
-            "gridworld" => {
-                Body::Gridworld(Box::new(read::<GridworldConfig>(name, &opts)?.build()?))
-            }
-            #[cfg(feature = "mujoco")]
-            n if metarl_envs::mujoco::NAMES.contains(&n) => {
-                let kind = metarl_envs::mujoco::Kind::from_name(n)?;
-                let cfg: metarl_envs::mujoco::LocomotionConfig = read(name, &opts)?;
-                Body::Loco {
-                    env: Box::new(metarl_envs::mujoco::Locomotion::new(kind, cfg)?),
-                    view: None,
-                }
-            }
-            other => {
-                return Err(Error::invalid(
-                    "env.name",
-                    other,
-                    metarl_envs::registry::names().join(", "),
-                ));
-            }
-        };
+        let entry = registry::entry(name)?;
         Ok(Renderer {
             name: name.to_string(),
-            body,
+            picture: entry.picture,
+            twin: entry.make(options)?,
+            #[cfg(feature = "mujoco")]
+            view: None,
         })
     }
 
     /// Width and height of this renderer's frames.
     pub fn size(&self) -> (usize, usize) {
-        match &self.body {
-            Body::Reach(_) | Body::Point3d(_) => REACH_SIZE,
-            Body::Nav2d(_) | Body::Pendulum(_) => SQUARE_SIZE,
-            Body::CartPole(_) => CARTPOLE_SIZE,
-            Body::Gridworld(g) => crate::gridworld::q_table_size(g.world()),
-            #[cfg(feature = "mujoco")]
-            Body::Loco { .. } => LOCO_SIZE,
-        }
-    }
-
-    fn env_mut(&mut self) -> &mut dyn Env {
-        match &mut self.body {
-            Body::Reach(e) => e.as_mut(),
-            Body::Point3d(e) => e.as_mut(),
-            Body::Nav2d(e) => e,
-            Body::Pendulum(e) => e,
-            Body::CartPole(e) => e,
-            Body::Gridworld(e) => e.as_mut(),
-            #[cfg(feature = "mujoco")]
-            Body::Loco { env, .. } => env.as_mut(),
+        match self.picture {
+            Picture::Reach | Picture::Point3d => REACH_SIZE,
+            Picture::Nav2d | Picture::Pendulum => SQUARE_SIZE,
+            Picture::CartPole => CARTPOLE_SIZE,
+            Picture::Gridworld => {
+                let any: &dyn Any = self.twin.as_ref();
+                any.downcast_ref::<GridworldEnv>()
+                    .map_or((0, 0), |g| crate::qtable::q_table_size(g.world()))
+            }
+            Picture::Locomotion => LOCO_SIZE,
         }
     }
 
@@ -525,52 +495,64 @@ impl Renderer {
     pub fn frame(&mut self, src: &dyn Env) -> Result<Canvas> {
         let task = src.task();
         let state = src.save_state()?;
-        let env = self.env_mut();
-        if env.task() != task {
-            env.set_task(&task)?;
+        if self.twin.task() != task {
+            self.twin.set_task(&task)?;
             #[cfg(feature = "mujoco")]
-            if let Body::Loco { view, .. } = &mut self.body {
-                *view = None;
+            {
+                self.view = None;
             }
         }
-        self.env_mut().load_state(&state)?;
-        let title = self.name.clone();
-        Ok(match &mut self.body {
-            Body::Reach(e) => {
+        self.twin.load_state(&state)?;
+        let title = self.name.as_str();
+        let twin = self.twin.as_mut();
+        Ok(match self.picture {
+            Picture::Reach => {
+                let e = concrete::<ReachEnv>(twin, title)?;
                 let status = e
                     .last_illegal()
                     .map_or_else(String::new, |why| format!("illegal: {why}"));
-                reach(e, &title, &status)
+                reach(e, title, &status)
             }
-            Body::Point3d(e) => {
+            Picture::Point3d => {
+                let e = concrete::<Point3dEnv>(twin, title)?;
                 let status = e
                     .last_illegal()
                     .map_or_else(String::new, |why| format!("illegal: {why}"));
-                point3d(e, &title, &status)
+                point3d(e, title, &status)
             }
-            Body::Nav2d(e) => nav2d(e, &title),
-            Body::Pendulum(e) => pendulum(e, &title),
-            Body::CartPole(e) => cartpole(e, &title),
-            Body::Gridworld(e) => {
+            Picture::Nav2d => nav2d(concrete::<Nav2d>(twin, title)?, title),
+            Picture::Pendulum => pendulum(concrete::<Pendulum>(twin, title)?, title),
+            Picture::CartPole => cartpole(concrete::<CartPole>(twin, title)?, title),
+            Picture::Gridworld => {
+                let e = concrete::<GridworldEnv>(twin, title)?;
                 let (r, col) = e.world().cell_of(e.state());
                 let head = format!("{title}: {}", e.name());
                 gridworld(e, &head, &format!("row {r}  column {col}"))
             }
             #[cfg(feature = "mujoco")]
-            Body::Loco { env, view } => {
+            Picture::Locomotion => {
+                let env = concrete::<metarl_envs::mujoco::Locomotion>(twin, title)?;
                 let caps = env.capsules();
                 let (w, h) = LOCO_SIZE;
-                let v = view.get_or_insert_with(|| LocoView::fit(&title, &caps, w, h));
+                let v = self
+                    .view
+                    .get_or_insert_with(|| LocoView::fit(title, &caps, w, h));
                 let mut c = v.draw(&caps, Some(env.qpos()[0]));
-                loco_caption(&mut c, &title);
+                loco_caption(&mut c, title);
                 c.text(
                     12,
                     36,
                     &format!("x = {:+.2} m   lift {:.3} m", env.qpos()[0], env.lift()),
                     1,
-                    draw::INK,
+                    canvas::INK,
                 );
                 c
+            }
+            #[cfg(not(feature = "mujoco"))]
+            Picture::Locomotion => {
+                return Err(Error::Usage(format!(
+                    "drawing `{title}` needs the `mujoco` feature"
+                )));
             }
         })
     }

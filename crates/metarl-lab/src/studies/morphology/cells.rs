@@ -1,22 +1,24 @@
 //! The (method, seed) cells: running one (MT-PPO or MQL) with its checkpoints, its finished
 //! curves and its TensorBoard runs, and reading where each cell stands (`--status`).
 
-use super::policy::POLICY_SUFFIX;
 use super::{
     CELLS, EvalPoint, JobCurve, MakeEnv, MorphologyConfig, StudyOptions, TaskSplit, families,
     load_config, mean,
 };
-use crate::run::{BOARD, RunDir};
-use crate::tensorboard::EventWriter;
 use metarl_algos::mtppo::MtPpo;
 use metarl_algos::ppo::Ppo;
 use metarl_core::vec_env::VecEnvSnapshot;
 use metarl_core::{Env, Error, Result, derive_seed};
 use metarl_meta::mql::{AdaptStats, Mql};
 use metarl_nn::Checkpoint;
+use metarl_records::run::{BOARD, RunDir};
+use metarl_records::tensorboard::EventWriter;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
+
+/// File name ending of a finished cell's policy: `cells/<family>-seed<seed>.policy.safetensors`.
+pub const POLICY_SUFFIX: &str = ".policy.safetensors";
 
 /// Where and how often the cells of a study checkpoint.
 pub(super) struct Cells {
@@ -48,7 +50,7 @@ impl Cells {
             dir: run.file(CELLS),
             every: opts.checkpoint_every,
             stop_after: opts.stop_after,
-            config: crate::config::to_toml_string(config)?,
+            config: metarl_records::config::to_toml_string(config)?,
             board: run.file(BOARD),
         };
         std::fs::create_dir_all(&cells.dir).map_err(|e| Error::io(&cells.dir, e))?;
@@ -116,7 +118,7 @@ impl Cell<'_> {
             return Ok(None);
         }
         let ck = Checkpoint::load(&self.checkpoint)?;
-        crate::run::warn_if_other_kernels(&ck);
+        metarl_records::run::warn_if_other_kernels(&ck);
         if ck.require_meta("config")? != self.cells.config {
             return Err(Error::Usage(format!(
                 "{} was written by a study with another configuration",

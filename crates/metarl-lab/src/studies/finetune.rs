@@ -7,12 +7,12 @@
 //! starts from, so two methods fine-tuned on the same seeds face the same rollout noise streams
 //! and minibatch orders: only their starting parameters differ.
 
-use crate::run::{BOARD, RunDir};
-use crate::tensorboard::EventWriter;
 use metarl_core::{Error, Result, derive_seed};
 use metarl_envs::reach::tasks::{self, ReachTasks};
 use metarl_envs::reach::{ReachConfig, kinematics::Vec3};
 use metarl_meta::{Counts, EnvSpec, InnerConfig, Job, JobOutput, JobResult, MetaParams, PpoInner};
+use metarl_records::run::{BOARD, RunDir};
+use metarl_records::tensorboard::EventWriter;
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
 

@@ -6,7 +6,7 @@
 //! keeps every picture to the colours of its legend.
 //!
 //! ```
-//! use metarl_lab::plot::{LineChart, Series};
+//! use metarl_draw::plot::{LineChart, Series};
 //! let chart = LineChart {
 //!     title: "success vs iteration".into(),
 //!     x_label: "PPO iteration".into(),
@@ -25,7 +25,7 @@
 //! assert_eq!((canvas.width, canvas.height), (chart.width, chart.height));
 //! ```
 
-use crate::draw::{self, Canvas};
+use crate::canvas::{self, Canvas};
 use metarl_core::{Error, Result};
 use std::path::Path;
 
@@ -54,7 +54,7 @@ pub struct LineChart {
     pub x_label: String,
     /// Label above the y axis (the font has no vertical text).
     pub y_label: String,
-    /// The curves, drawn in order (bands first, then lines) with [`draw::SERIES`] colours.
+    /// The curves, drawn in order (bands first, then lines) with [`canvas::SERIES`] colours.
     pub series: Vec<Series>,
     /// Fixed x range; `None`: the data's.
     pub x_range: Option<(f64, f64)>,
@@ -256,7 +256,7 @@ impl LineChart {
     /// Draws the chart.
     pub fn render(&self) -> Result<Canvas> {
         self.check()?;
-        let mut c = Canvas::new(self.width, self.height, draw::BG);
+        let mut c = Canvas::new(self.width, self.height, canvas::BG);
         let f = self.frame();
         let (l, r, t, b) = (f.left, f.right, f.top, f.bottom);
         let inside_y = |v: f64| v >= f.y.0.min(f.y.1) && v <= f.y.0.max(f.y.1);
@@ -266,26 +266,26 @@ impl LineChart {
         let (yt, ys) = nice_ticks(f.y.0, f.y.1, 6);
         for v in yt.iter().copied().filter(|v| inside_y(*v)) {
             let (_, py) = f.to_px(f.x.0, v);
-            c.line((l, py), (r, py), 1.0, draw::LIGHT_GRID);
-            c.line((l - 5.0, py), (l, py), 1.0, draw::INK);
+            c.line((l, py), (r, py), 1.0, canvas::LIGHT_GRID);
+            c.line((l - 5.0, py), (l, py), 1.0, canvas::INK);
             let s = tick_label(v, ys);
             let w = Canvas::text_width(&s, TEXT_SCALE);
-            c.text(l as i64 - 8 - w, py as i64 - 3, &s, TEXT_SCALE, draw::INK);
+            c.text(l as i64 - 8 - w, py as i64 - 3, &s, TEXT_SCALE, canvas::INK);
         }
         let (xt, xs) = nice_ticks(f.x.0, f.x.1, 8);
         for v in xt.iter().copied().filter(|v| inside_x(*v)) {
             let (px, _) = f.to_px(v, f.y.0);
-            c.line((px, t), (px, b), 1.0, draw::LIGHT_GRID);
-            c.line((px, b), (px, b + 5.0), 1.0, draw::INK);
+            c.line((px, t), (px, b), 1.0, canvas::LIGHT_GRID);
+            c.line((px, b), (px, b + 5.0), 1.0, canvas::INK);
             let s = tick_label(v, xs);
             let w = Canvas::text_width(&s, TEXT_SCALE);
-            c.text(px as i64 - w / 2, b as i64 + 9, &s, TEXT_SCALE, draw::INK);
+            c.text(px as i64 - w / 2, b as i64 + 9, &s, TEXT_SCALE, canvas::INK);
         }
 
         // Everything data-driven is clipped to the plot rectangle.
         let mut plot = c.clone();
         for (k, s) in self.series.iter().enumerate() {
-            let band = draw::SERIES_BAND[k % draw::SERIES_BAND.len()];
+            let band = canvas::SERIES_BAND[k % canvas::SERIES_BAND.len()];
             for i in 1..s.x.len() {
                 let vals = [
                     s.x[i - 1],
@@ -309,11 +309,11 @@ impl LineChart {
         for (v, _) in &self.h_lines {
             if v.is_finite() {
                 let (_, py) = f.to_px(f.x.0, *v);
-                dashed(&mut plot, (l, py), (r, py), draw::GRID);
+                dashed(&mut plot, (l, py), (r, py), canvas::GRID);
             }
         }
         for (k, s) in self.series.iter().enumerate() {
-            let col = draw::SERIES[k % draw::SERIES.len()];
+            let col = canvas::SERIES[k % canvas::SERIES.len()];
             let finite = |i: usize| s.x[i].is_finite() && s.mean[i].is_finite();
             for i in 1..s.x.len() {
                 if finite(i - 1) && finite(i) {
@@ -351,12 +351,18 @@ impl LineChart {
         }
 
         // Axes, labels, legend.
-        c.line((l, b), (r, b), 1.0, draw::INK);
-        c.line((l, t), (l, b), 1.0, draw::INK);
+        c.line((l, b), (r, b), 1.0, canvas::INK);
+        c.line((l, t), (l, b), 1.0, canvas::INK);
         for (v, label) in &self.h_lines {
             if v.is_finite() && inside_y(*v) {
                 let (_, py) = f.to_px(f.x.0, *v);
-                c.text(l as i64 + 4, py as i64 - 10, label, TEXT_SCALE, draw::GRID);
+                c.text(
+                    l as i64 + 4,
+                    py as i64 - 10,
+                    label,
+                    TEXT_SCALE,
+                    canvas::GRID,
+                );
             }
         }
         // A title too wide for the picture is drawn small rather than cut off at both ends.
@@ -370,14 +376,14 @@ impl LineChart {
             8,
             &self.title,
             title_scale,
-            draw::INK,
+            canvas::INK,
         );
         c.text(
             8,
             t as i64 - line_h(TEXT_SCALE) - 4,
             &self.y_label,
             TEXT_SCALE,
-            draw::INK,
+            canvas::INK,
         );
         // Centred under the plot, but kept inside the picture when longer than the plot.
         let xw = Canvas::text_width(&self.x_label, TEXT_SCALE);
@@ -387,7 +393,7 @@ impl LineChart {
             self.height as i64 - line_h(TEXT_SCALE) - 4,
             &self.x_label,
             TEXT_SCALE,
-            draw::INK,
+            canvas::INK,
         );
         for (k, s) in self.series.iter().enumerate() {
             let y = t as i64 + 4 + k as i64 * (line_h(TEXT_SCALE) + 6);
@@ -397,16 +403,16 @@ impl LineChart {
                 y - 1,
                 x + 20,
                 y + 9,
-                draw::SERIES_BAND[k % draw::SERIES_BAND.len()],
+                canvas::SERIES_BAND[k % canvas::SERIES_BAND.len()],
             );
             c.fill_rect(
                 x,
                 y + 3,
                 x + 20,
                 y + 5,
-                draw::SERIES[k % draw::SERIES.len()],
+                canvas::SERIES[k % canvas::SERIES.len()],
             );
-            c.text(x + 26, y, &s.name, TEXT_SCALE, draw::INK);
+            c.text(x + 26, y, &s.name, TEXT_SCALE, canvas::INK);
         }
         Ok(c)
     }
@@ -469,14 +475,14 @@ mod tests {
         let c = ch.render().unwrap();
         let f = ch.frame();
         // The flat mean line at (3, 0.5), off the grid lines (x ticks every 2), in the first series colour.
-        assert_eq!(at(&c, f.to_px(3.0, 0.5)), draw::SERIES[0]);
+        assert_eq!(at(&c, f.to_px(3.0, 0.5)), canvas::SERIES[0]);
         // Inside the band but off the line: the band tint; above hi and below lo: background.
-        assert_eq!(at(&c, f.to_px(3.0, 0.65)), draw::SERIES_BAND[0]);
-        assert_eq!(at(&c, f.to_px(3.0, 0.35)), draw::SERIES_BAND[0]);
-        assert_eq!(at(&c, f.to_px(3.0, 0.85)), draw::BG);
-        assert_eq!(at(&c, f.to_px(3.0, 0.15)), draw::BG);
+        assert_eq!(at(&c, f.to_px(3.0, 0.65)), canvas::SERIES_BAND[0]);
+        assert_eq!(at(&c, f.to_px(3.0, 0.35)), canvas::SERIES_BAND[0]);
+        assert_eq!(at(&c, f.to_px(3.0, 0.85)), canvas::BG);
+        assert_eq!(at(&c, f.to_px(3.0, 0.15)), canvas::BG);
         // The second series goes through (7, 0.7) in its own colour, drawn over the band.
-        assert_eq!(at(&c, f.to_px(7.0, 0.7)), draw::SERIES[1]);
+        assert_eq!(at(&c, f.to_px(7.0, 0.7)), canvas::SERIES[1]);
         // The data range maps to the plot rectangle's corners.
         assert_eq!(f.to_px(0.0, 0.0), (f.left, f.bottom));
         assert_eq!(f.to_px(10.0, 1.0), (f.right, f.top));
@@ -488,8 +494,8 @@ mod tests {
         .frame();
         assert!((free.y.0 + 0.03).abs() < 1e-12 && (free.y.1 - 1.03).abs() < 1e-12);
         // The legend swatches carry the series colours.
-        assert!(c.pixels.contains(&draw::SERIES[1]));
-        assert!(c.pixels[..].iter().filter(|&&p| p == draw::INK).count() > 100);
+        assert!(c.pixels.contains(&canvas::SERIES[1]));
+        assert!(c.pixels[..].iter().filter(|&&p| p == canvas::INK).count() > 100);
     }
 
     #[test]
@@ -511,7 +517,7 @@ mod tests {
         let c = ch.render().unwrap();
         let ink: Vec<usize> = (8..8 + 7 * TITLE_SCALE as usize)
             .flat_map(|y| (0..c.width).map(move |x| (x, y)))
-            .filter(|&(x, y)| c.pixels[y * c.width + x] == draw::INK)
+            .filter(|&(x, y)| c.pixels[y * c.width + x] == canvas::INK)
             .map(|(x, _)| x)
             .collect();
         let (lo, hi) = (ink.iter().min().unwrap(), ink.iter().max().unwrap());
@@ -521,7 +527,7 @@ mod tests {
         let c = ch.render().unwrap();
         let row = 8 * c.width;
         let xs: Vec<usize> = (0..c.width)
-            .filter(|&x| c.pixels[row + x] == draw::INK)
+            .filter(|&x| c.pixels[row + x] == canvas::INK)
             .collect();
         assert!(xs.last().unwrap() - xs.first().unwrap() > 6 * 6, "{xs:?}");
         // So does an x-axis label longer than the plot is wide.
@@ -530,7 +536,7 @@ mod tests {
         let rows = c.height - 11..c.height - 4;
         let ink: Vec<usize> = rows
             .flat_map(|y| (0..c.width).map(move |x| (x, y)))
-            .filter(|&(x, y)| c.pixels[y * c.width + x] == draw::INK)
+            .filter(|&(x, y)| c.pixels[y * c.width + x] == canvas::INK)
             .map(|(x, _)| x)
             .collect();
         let (lo, hi) = (ink.iter().min().unwrap(), ink.iter().max().unwrap());

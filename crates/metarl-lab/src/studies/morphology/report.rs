@@ -4,10 +4,10 @@
 use super::{
     JobCurve, MethodCurve, MethodResult, MorphologyConfig, MorphologySummary, load_config, mean,
 };
-use crate::draw::Canvas;
-use crate::plot::{LineChart, Series};
-use crate::run::RunDir;
 use metarl_core::{Error, Result, Task};
+use metarl_draw::canvas::Canvas;
+use metarl_draw::plot::{LineChart, Series};
+use metarl_records::run::RunDir;
 use serde::Deserialize;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -232,7 +232,7 @@ pub fn figure(dirs: &[PathBuf]) -> Result<Canvas> {
         }
         panels.push(chart.render()?);
     }
-    Ok(Canvas::hstack(&panels, crate::draw::BG))
+    Ok(Canvas::hstack(&panels, metarl_draw::canvas::BG))
 }
 
 /// What a panel shows and which of the seed's figures it is.

@@ -16,17 +16,17 @@
 //! `summary.json` ([`StudySummary`]), `report.md` and `tb/ppo-seed<seed>/` (TensorBoard: the
 //! seed's success per PPO iteration, `eval/success`).
 
-use crate::finetune::{self, fmt_iter};
-pub use crate::finetune::{
+use crate::studies::finetune::{self, fmt_iter};
+pub use crate::studies::finetune::{
     Aggregate, REPORT_SEEDS, RunCurve, SUCCESS_THRESHOLD, aggregate, first_reaching,
 };
-use crate::plot::{LineChart, Series};
-use crate::run::RunDir;
 use metarl_algos::ppo::PpoConfig;
 use metarl_core::validate::{self, Validate, at_least};
 use metarl_core::{Error, Result};
+use metarl_draw::plot::{LineChart, Series};
 use metarl_envs::reach::kinematics::Vec3;
 use metarl_meta::{EnvSpec, InnerLearner, JobResult, LocalExecutor, PpoInner};
+use metarl_records::run::RunDir;
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
 use std::path::PathBuf;
@@ -245,7 +245,7 @@ pub fn run(config: &StudyConfig, opts: &StudyOptions) -> Result<StudySummary> {
     }
     let started = Instant::now();
     let results =
-        crate::progress::run_jobs(&executor, executor.threads(), &jobs, "runs", opts.quiet)?;
+        crate::studies::run_jobs(&executor, executor.threads(), &jobs, "runs", opts.quiet)?;
     let wall = started.elapsed().as_secs_f64();
 
     // results[s * T + t] belongs to seed s, target t.

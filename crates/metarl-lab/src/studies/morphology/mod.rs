@@ -40,13 +40,13 @@
 //! back ([`load_cell_policy`]); `report` turns curves into the CSVs, the figures and
 //! `report.md`; `bench` times MQL ([`bench_mql`]).
 
-use crate::run::RunDir;
 use metarl_algos::mtppo::MtPpoConfig;
 use metarl_algos::ppo::PpoConfig;
 use metarl_algos::td3::Td3Config;
 use metarl_core::validate::{self, Validate, at_least, one_of};
 use metarl_core::{Env, Error, Result, Task};
 use metarl_meta::mql::{AdaptConfig, AdaptStats, MqlConfig};
+use metarl_records::run::RunDir;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
@@ -58,13 +58,11 @@ mod cells;
 mod policy;
 mod report;
 
-pub use crate::run::BOARD;
 pub use bench::{MqlBench, bench_mql, bench_mql_mujoco};
 use cells::Cells;
-pub use cells::{CellStatus, run_job, status};
-pub use policy::{
-    CellPolicy, CellSource, LoadedCell, POLICY_SUFFIX, load_cell_policy, load_cell_policy_with,
-};
+pub use cells::{CellStatus, POLICY_SUFFIX, run_job, status};
+pub use metarl_records::run::BOARD;
+pub use policy::{CellPolicy, CellSource, LoadedCell, load_cell_policy, load_cell_policy_with};
 pub use report::{aggregate, figure, interim_plot, method_label, plot, seed_claim};
 use report::{method_result, report, write_curve, write_metrics};
 
@@ -211,7 +209,7 @@ impl MorphologyConfig {
 /// refused rather than silently overriding it. Keys, types and values are checked before any
 /// work starts.
 pub fn resolve_config(
-    layers: &[crate::config::Layer],
+    layers: &[metarl_records::config::Layer],
     env: Option<&str>,
     experiment: Option<&str>,
     preset: Option<&str>,
@@ -251,7 +249,7 @@ pub fn resolve_config(
         ));
     };
     let base = MorphologyConfig::preset(&preset, &env, &experiment)?;
-    crate::config::resolve(&base, layers)
+    metarl_records::config::resolve(&base, layers)
 }
 
 impl Validate for MorphologyConfig {
@@ -636,7 +634,7 @@ pub fn run_with(
     let next = AtomicUsize::new(0);
     // A bar over the (method, seed) cells for a person at a terminal; the lines below are
     // printed above it.
-    let bar = crate::progress::bar(jobs.len() as u64, "cells", opts.quiet);
+    let bar = metarl_records::progress::bar(jobs.len() as u64, "cells", opts.quiet);
     std::thread::scope(|scope| {
         for _ in 0..opts.threads.min(jobs.len()) {
             scope.spawn(|| {

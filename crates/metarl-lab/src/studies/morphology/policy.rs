@@ -1,22 +1,20 @@
 //! A cell's trained policy, loaded back to be played (`metarl env half-cheetah rollout
 //! --study DIR --cell CELL`, `metarl.load_cell`).
 
-use super::cells::Cells;
+use super::cells::{Cells, POLICY_SUFFIX};
 #[cfg(not(feature = "mujoco"))]
 use super::needs_mujoco;
 use super::{CELLS, MakeEnv, MorphologyConfig, TaskSplit, families, load_config};
 #[cfg(feature = "mujoco")]
 use super::{body_env, split_for};
 use metarl_algos::mtppo::MtPpo;
-use metarl_algos::ppo::{ActionBatch, Ppo};
+use metarl_algos::ppo::Ppo;
+use metarl_core::vec_env::ActionBatch;
 use metarl_core::{Error, Result, Task};
 use metarl_meta::mql::{ContextPolicy, Mql};
 use metarl_nn::Checkpoint;
 use serde::Serialize;
 use std::path::Path;
-
-/// File name ending of a finished cell's policy: `cells/<family>-seed<seed>.policy.safetensors`.
-pub const POLICY_SUFFIX: &str = ".policy.safetensors";
 
 /// A cell's trained policy (the one a finished cell kept, or a running cell's learner at its
 /// last checkpoint), stepped by hand (to draw or inspect an episode):
@@ -139,7 +137,7 @@ pub fn load_cell_policy_with(
         )));
     };
     let ck = Checkpoint::load(&path)?;
-    if ck.require_meta("config")? != crate::config::to_toml_string(&config)? {
+    if ck.require_meta("config")? != metarl_records::config::to_toml_string(&config)? {
         return Err(Error::Corrupt {
             path: path.clone(),
             what: "written by a study with another configuration than this run folder's".into(),

@@ -1,0 +1,473 @@
+//! What the study reports: `summary.json`'s records, the figure, the report's claims beside
+//! ours, and `report.md`.
+
+use super::config::{GraspConfig, Method, ReportFigures};
+use super::fairness::Fairness;
+use crate::studies::finetune::{Aggregate, SUCCESS_THRESHOLD, fmt_iter};
+use metarl_draw::plot::{LineChart, Series};
+use metarl_meta::Counts;
+use serde::{Deserialize, Serialize};
+use std::fmt::Write as _;
+use std::path::PathBuf;
+
+/// One method's figures in `summary.json`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct MethodSummary {
+    /// Short name.
+    pub method: String,
+    /// The report's name.
+    pub label: String,
+    /// Pre-training wall-clock seconds per seed.
+    pub pretrain_seconds_per_seed: Vec<f64>,
+    /// Pre-training work, all seeds.
+    pub pretrain_counts: Counts,
+    /// Pre-training work per seed.
+    pub pretrain_counts_per_seed: Vec<Counts>,
+    /// Fine-tuning work, all seeds and targets.
+    pub finetune_counts: Counts,
+    /// Env steps of pre-training and fine-tuning.
+    pub total_env_steps: u64,
+    /// Optimiser steps of pre-training (inner PPO minibatches and outer steps) and
+    /// fine-tuning (PPO minibatches).
+    pub total_gradient_steps: u64,
+    /// Mean evaluated success before fine-tuning.
+    pub success_at_0: f64,
+    /// Mean evaluated success after the first PPO iteration.
+    pub success_at_1: f64,
+    /// First iteration at which the mean curve reaches 80 %.
+    pub iterations_to_80: Option<usize>,
+    /// The same per seed.
+    pub iterations_to_80_per_seed: Vec<Option<usize>>,
+    /// Mean success at the last iteration.
+    pub final_success: f64,
+    /// Lowest and highest per-seed final success.
+    pub final_success_seed_range: (f64, f64),
+    /// Fingerprints of the fine-tuning starts per seed (the random theta for `random`).
+    pub theta_fingerprints: Vec<String>,
+    /// The report's figures for this method.
+    pub report: ReportFigures,
+}
+
+/// A row of the pre-training time table (the report's Table 2).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TimeRow {
+    /// Method.
+    pub method: String,
+    /// Our mean wall-clock seconds of one pre-training (one seed).
+    pub seconds: f64,
+    /// The report's minutes.
+    pub report_minutes: f64,
+    /// Report time / ours.
+    pub times_faster: f64,
+}
+
+/// A row of the iterations-to-80 % table.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct IterationsRow {
+    /// Method.
+    pub method: String,
+    /// Ours (mean curve); `None`: not reached within the budget.
+    pub iterations_to_80: Option<usize>,
+    /// Ours per seed.
+    pub per_seed: Vec<Option<usize>>,
+    /// The report's.
+    pub report: Option<u32>,
+    /// Our success after one PPO iteration.
+    pub success_at_1: f64,
+    /// The report's.
+    pub report_success_at_1: Option<f64>,
+}
+
+/// A claim of the report and whether our run agrees.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Claim {
+    /// The claim.
+    pub claim: String,
+    /// What the report has.
+    pub report: String,
+    /// What we have.
+    pub ours: String,
+    /// `Some(true)` agrees, `Some(false)` disagrees, `None`: cannot tell (e.g. neither curve
+    /// reached 80 % within the budget).
+    pub agrees: Option<bool>,
+}
+
+/// `summary.json` of a grasp-reach run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct GraspSummary {
+    /// `grasp-reach`.
+    pub study: String,
+    /// Preset.
+    pub preset: String,
+    /// Seeds.
+    pub seeds: Vec<u64>,
+    /// Meta-training targets.
+    pub train_targets: usize,
+    /// Fine-tuning targets.
+    pub test_targets: usize,
+    /// Meta-iterations per meta-learner and seed.
+    pub pretrain_iterations: u64,
+    /// PPO iterations per fine-tuning run.
+    pub finetune_iterations: usize,
+    /// Env steps per PPO iteration (inner loops and fine-tuning alike).
+    pub samples_per_iteration: u64,
+    /// Threshold of the iterations-to-80 % figures.
+    pub threshold: f64,
+    /// Multi-headed Reptile's N (its final N with a growing schedule).
+    pub mh_heads: usize,
+    /// What "success rate" means.
+    pub success_measure: String,
+    /// Per method, in table order (maml, reptile, mh-reptile, random).
+    pub methods: Vec<MethodSummary>,
+    /// The report's Table 2 beside ours.
+    pub pretrain_time_table: Vec<TimeRow>,
+    /// Iterations to 80 % (and success at iteration 1), ours and the report's.
+    pub iterations_to_80_table: Vec<IterationsRow>,
+    /// The report's claims, agreed or not.
+    pub claims: Vec<Claim>,
+    /// The fairness rules checked.
+    pub fairness: Fairness,
+    /// Wall-clock seconds of all pre-training.
+    pub pretrain_seconds: f64,
+    /// Wall-clock seconds of fine-tuning.
+    pub finetune_seconds: f64,
+    /// Wall-clock seconds of the whole study.
+    pub wall_seconds: f64,
+    /// Worker threads.
+    pub threads: usize,
+    /// The run folder.
+    pub run_dir: PathBuf,
+}
+
+/// The report's Figure 2: mean success over test targets and seeds per PPO iteration, one line
+/// per method with its min-max band over seeds.
+pub fn plot(aggs: &[Aggregate], config: &GraspConfig) -> LineChart {
+    LineChart {
+        title: format!(
+            "reach: PPO fine-tuning on {} test targets ({} preset)",
+            config.test_targets().map_or(0, |t| t.len()),
+            config.preset
+        ),
+        x_label: "PPO iteration".into(),
+        y_label: format!(
+            "success rate (deterministic eval, mean of {} seeds, band min-max)",
+            config.seeds.len()
+        ),
+        series: Method::ALL
+            .iter()
+            .zip(aggs)
+            .map(|(m, a)| Series {
+                name: m.label().into(),
+                x: a.iteration.clone(),
+                mean: a.mean.clone(),
+                lo: a.seed_min.clone(),
+                hi: a.seed_max.clone(),
+            })
+            .collect(),
+        x_range: Some((0.0, config.finetune.iterations as f64)),
+        y_range: Some((0.0, 1.0)),
+        h_lines: vec![(SUCCESS_THRESHOLD, "80 %".into())],
+        ..LineChart::default()
+    }
+}
+
+/// `None` (not reached) sorts after every iteration count.
+pub(super) fn reached_before(a: Option<usize>, b: Option<usize>) -> Option<bool> {
+    match (a, b) {
+        (Some(x), Some(y)) => Some(x < y),
+        (Some(_), None) => Some(true),
+        (None, Some(_)) => Some(false),
+        (None, None) => None,
+    }
+}
+
+fn pct(v: f64) -> String {
+    format!("{:.0} %", 100.0 * v)
+}
+
+/// The report's claims, each with our figures and whether they agree.
+pub fn claims(s: &GraspSummary) -> Vec<Claim> {
+    let get = |m: Method| &s.methods[Method::ALL.iter().position(|x| *x == m).unwrap_or(0)];
+    let (maml, rep, mh, rnd) = (
+        get(Method::Maml),
+        get(Method::Reptile),
+        get(Method::MhReptile),
+        get(Method::Random),
+    );
+    let budget = s.finetune_iterations;
+    let it = |x: &MethodSummary| match x.iterations_to_80 {
+        Some(i) => i.to_string(),
+        None => format!("not reached in {budget}"),
+    };
+    let mut out = Vec::new();
+    for x in [maml, rep] {
+        out.push(Claim {
+            claim: format!("{} is ahead of random init at PPO iteration 1", x.label),
+            report: "about 40 % vs poor".into(),
+            ours: format!("{} vs {}", pct(x.success_at_1), pct(rnd.success_at_1)),
+            agrees: Some(x.success_at_1 > rnd.success_at_1),
+        });
+    }
+    for x in [maml, rep, mh] {
+        let r = x.report.iterations_to_80.unwrap_or(0);
+        out.push(Claim {
+            claim: format!(
+                "{} reaches 80 % in fewer PPO iterations than random init",
+                x.label
+            ),
+            report: format!("{r} vs 225"),
+            ours: format!("{} vs {}", it(x), it(rnd)),
+            agrees: reached_before(x.iterations_to_80, rnd.iterations_to_80),
+        });
+    }
+    // Slower than both: each of MAML and Reptile reaches 80 % first.
+    let slower = |x: &MethodSummary| reached_before(x.iterations_to_80, mh.iterations_to_80);
+    out.push(Claim {
+        claim: "multi-headed Reptile is slower to 80 % than MAML and Reptile".into(),
+        report: "150 vs 100".into(),
+        ours: format!("{} vs {} / {}", it(mh), it(maml), it(rep)),
+        agrees: match (slower(maml), slower(rep)) {
+            (Some(a), Some(b)) => Some(a && b),
+            (Some(false), None) | (None, Some(false)) => Some(false),
+            _ => None,
+        },
+    });
+    out.push(Claim {
+        claim: "multi-headed Reptile starts below MAML and Reptile (iteration 1)".into(),
+        report: "poor vs about 40 %".into(),
+        ours: format!(
+            "{} vs {} / {}",
+            pct(mh.success_at_1),
+            pct(maml.success_at_1),
+            pct(rep.success_at_1)
+        ),
+        agrees: Some(mh.success_at_1 < maml.success_at_1.min(rep.success_at_1)),
+    });
+    if s.preset == "paper" {
+        out.push(Claim {
+            claim: "MAML and Reptile reach 80 % within 100 PPO iterations".into(),
+            report: "within 100".into(),
+            ours: format!("{} / {}", it(maml), it(rep)),
+            agrees: Some(
+                maml.iterations_to_80.is_some_and(|i| i <= 100)
+                    && rep.iterations_to_80.is_some_and(|i| i <= 100),
+            ),
+        });
+    }
+    let secs = |x: &MethodSummary| mean(&x.pretrain_seconds_per_seed);
+    out.push(Claim {
+        claim: "Reptile pre-trains several times faster than MAML".into(),
+        report: "13.5 / 2.1 min = 6.4x".into(),
+        ours: format!(
+            "{:.2} / {:.2} s = {:.1}x",
+            secs(maml),
+            secs(rep),
+            secs(maml) / secs(rep)
+        ),
+        agrees: Some(secs(maml) / secs(rep) > 2.0),
+    });
+    out.push(Claim {
+        claim: "multi-headed Reptile pre-trains in time comparable to Reptile (parallel heads)"
+            .into(),
+        report: "2.6 vs 2.1 min = 1.2x".into(),
+        ours: format!(
+            "{:.2} vs {:.2} s = {:.1}x",
+            secs(mh),
+            secs(rep),
+            secs(mh) / secs(rep)
+        ),
+        agrees: Some(secs(mh) / secs(rep) < 2.0),
+    });
+    if let Some(c) = out.last_mut() {
+        // N heads are N times Reptile's work; parallel workers hide it only with N of them.
+        c.ours
+            .push_str(&format!(" ({} heads on {} threads)", s.mh_heads, s.threads));
+    }
+    out
+}
+
+pub(super) fn report(config: &GraspConfig, s: &GraspSummary) -> String {
+    let mut r = String::new();
+    let p = &config.pretrain;
+    let _ = writeln!(r, "# grasp-reach ({} preset)\n", s.preset);
+    let _ = writeln!(
+        r,
+        "The Team Grasp report's study on the Panda reach arm: first-order MAML, Reptile and \
+         multi-headed Reptile meta-trained for {} iterations on the {} `{}` targets, then each \
+         learned initialisation and the random one they all started from fine-tuned with PPO \
+         for {} iterations on each of the {} `{}` targets, seeds {:?}.\n",
+        s.pretrain_iterations,
+        s.train_targets,
+        config.train_tasks,
+        s.finetune_iterations,
+        s.test_targets,
+        config.test_tasks,
+        s.seeds
+    );
+    let _ = writeln!(
+        r,
+        "PPO (every method, fine-tuning and inner loops): {} samples per iteration ({} env \
+         copies x {} steps), {} epochs, {} minibatches, learning rate {} (inner loops {}), \
+         entropy {}, value coefficient {}, hidden {:?}. MAML: {} inner iteration(s), task batch \
+         {}, Adam meta lr {}. Reptile: k = {}, one task, outer step {:?} (meta lr {}). \
+         Multi-headed Reptile: k = {}, N = {}{}, outer step {:?} (meta lr {}).\n",
+        s.samples_per_iteration,
+        config.num_envs,
+        config.ppo.num_steps,
+        config.ppo.update_epochs,
+        config.ppo.num_minibatches,
+        config.ppo.learning_rate,
+        p.inner_learning_rate,
+        config.ppo.ent_coef,
+        config.ppo.vf_coef,
+        config.ppo.hidden,
+        p.maml.inner_iterations,
+        p.maml.task_batch,
+        p.maml.meta_lr,
+        p.reptile.inner_iterations,
+        p.reptile.outer,
+        p.reptile.meta_lr,
+        p.mh_reptile.inner_iterations,
+        p.mh_reptile.heads,
+        if p.mh_reptile.ramp {
+            " (growing from 1)"
+        } else {
+            ""
+        },
+        p.mh_reptile.outer,
+        p.mh_reptile.meta_lr,
+    );
+    let _ = writeln!(r, "Success rate: {}.\n", s.success_measure);
+    let _ = writeln!(r, "![success vs iteration](success_vs_iteration.png)\n");
+
+    let _ = writeln!(r, "## Iterations to 80 % success\n");
+    let _ = writeln!(
+        r,
+        "| method | ours (mean curve) | ours per seed | report (Figure 2) | success at iteration 0 / 1 (ours) | at iteration 1 (report) |\n| --- | --- | --- | --- | --- | --- |"
+    );
+    for (row, m) in s.iterations_to_80_table.iter().zip(&s.methods) {
+        let per: Vec<String> = row.per_seed.iter().map(|v| fmt_iter(*v)).collect();
+        let _ = writeln!(
+            r,
+            "| {} | {} | {} | {} | {} / {} | {} |",
+            m.label,
+            fmt_iter(row.iterations_to_80),
+            per.join(", "),
+            row.report.map_or_else(
+                || "-".into(),
+                |v| format!("{v}{}", if v == 100 { " (\"within 100\")" } else { "" })
+            ),
+            pct(m.success_at_0),
+            pct(row.success_at_1),
+            row.report_success_at_1.map_or_else(
+                || "poor (no figure)".into(),
+                |v| format!("about {}", pct(v))
+            )
+        );
+    }
+    let _ = writeln!(r);
+    let _ = writeln!(r, "## Pre-training time (the report's Table 2)\n");
+    let _ = writeln!(
+        r,
+        "| method | ours, one pre-training (mean over seeds) | report | report / ours |\n| --- | --- | --- | --- |"
+    );
+    for t in &s.pretrain_time_table {
+        let label = Method::ALL
+            .iter()
+            .find(|m| m.name() == t.method)
+            .map_or(t.method.as_str(), |m| m.label());
+        let _ = writeln!(
+            r,
+            "| {label} | {:.2} s | {} min | {:.0}x |",
+            t.seconds, t.report_minutes, t.times_faster
+        );
+    }
+    let _ = writeln!(
+        r,
+        "\nOurs on {} threads of this machine; the report's on its own hardware with Ray \
+         workers.\n",
+        s.threads
+    );
+    let _ = writeln!(r, "## Work per method (fairness: counted, not assumed)\n");
+    let _ = writeln!(
+        r,
+        "| method | pre-training env steps | pre-training PPO minibatches | outer steps | outer gradients | fine-tuning env steps | fine-tuning minibatches |\n| --- | --- | --- | --- | --- | --- | --- |"
+    );
+    for m in &s.methods {
+        let (pc, fc) = (m.pretrain_counts, m.finetune_counts);
+        let _ = writeln!(
+            r,
+            "| {} | {} | {} | {} | {} | {} | {} |",
+            m.label,
+            pc.env_steps,
+            pc.inner_gradient_steps,
+            pc.outer_steps,
+            pc.gradient_evaluations,
+            fc.env_steps,
+            fc.inner_gradient_steps
+        );
+    }
+    let _ = writeln!(
+        r,
+        "\nFairness rules checked in code (a violation stops the study):\n"
+    );
+    for rule in &s.fairness.rules {
+        let _ = writeln!(r, "- **{}**: {}.", rule.rule, rule.checked);
+    }
+    let _ = writeln!(
+        r,
+        "- Random initialisation per seed (fingerprints): {}.\n",
+        s.seeds
+            .iter()
+            .zip(&s.fairness.initial_fingerprints)
+            .map(|(s, f)| format!("{s}: `{f}`"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    let _ = writeln!(r, "## Where we agree and disagree with the report\n");
+    let _ = writeln!(
+        r,
+        "| claim | report | ours | verdict |\n| --- | --- | --- | --- |"
+    );
+    for c in &s.claims {
+        let verdict = match c.agrees {
+            Some(true) => "agrees",
+            Some(false) => "**disagrees**",
+            None => "cannot tell",
+        };
+        let _ = writeln!(r, "| {} | {} | {} | {verdict} |", c.claim, c.report, c.ours);
+    }
+    let disagree = s.claims.iter().filter(|c| c.agrees == Some(false)).count();
+    let _ = writeln!(
+        r,
+        "\n{} of {} claims agree, {} disagree, {} cannot be told from this run. Nothing was tuned \
+         to match the report: the hyper-parameters are the report's (or, for `quick`, its sizes \
+         shortened), and the verdicts are computed from the curves above.",
+        s.claims.iter().filter(|c| c.agrees == Some(true)).count(),
+        s.claims.len(),
+        disagree,
+        s.claims.iter().filter(|c| c.agrees.is_none()).count()
+    );
+    if s.preset != "paper" {
+        let _ = writeln!(
+            r,
+            "\nThe `{}` preset pre-trains for {} iterations instead of 250 and fine-tunes for {} \
+             instead of 400, so absolute iteration counts and times are not the report's; the \
+             `paper` preset is the like-for-like comparison.",
+            s.preset, s.pretrain_iterations, s.finetune_iterations
+        );
+    }
+    let _ = writeln!(
+        r,
+        "\nWall time: {:.1} s ({:.1} s pre-training, {:.1} s fine-tuning) on {} threads. \
+         Per-iteration meta-training figures are in `pretrain.csv`, every fine-tuning point in \
+         `metrics.csv`, the aggregated curves in `curve.csv`.",
+        s.wall_seconds, s.pretrain_seconds, s.finetune_seconds, s.threads
+    );
+    r
+}
+
+/// Mean of `v` (0 for an empty list).
+pub(super) fn mean(v: &[f64]) -> f64 {
+    v.iter().sum::<f64>() / v.len().max(1) as f64
+}

@@ -1,0 +1,368 @@
+//! Running the study: pre-training each meta-learner, fine-tuning every initialisation, and
+//! the files of the run folder.
+
+use super::config::task_list;
+use super::config::{GraspConfig, Method};
+use super::fairness::{Fairness, MethodPlan, check_finetune_work, check_plan};
+use super::report::{
+    GraspSummary, IterationsRow, MethodSummary, TimeRow, claims, mean, plot, report,
+};
+use crate::studies::finetune::{self, Aggregate, SUCCESS_THRESHOLD};
+use crate::studies::reach::StudyOptions;
+use metarl_core::Result;
+use metarl_core::validate::Validate;
+use metarl_meta::{
+    Counts, Executor, InnerLearner, Job, JobResult, LocalExecutor, MetaIterationStats, MetaParams,
+};
+use metarl_records::run::RunDir;
+use std::fmt::Write as _;
+use std::time::Instant;
+
+/// One meta-training run.
+#[derive(Clone, Debug)]
+pub struct Pretrained {
+    /// The method.
+    pub method: Method,
+    /// Study seed.
+    pub seed: u64,
+    /// Fingerprint of theta when the learner was built (before any iteration).
+    pub start_fingerprint: u64,
+    /// The learned initialisation.
+    pub theta: MetaParams,
+    /// Work done.
+    pub counts: Counts,
+    /// Per-iteration figures.
+    pub iterations: Vec<MetaIterationStats>,
+    /// Wall-clock seconds of the meta-training loop.
+    pub wall_seconds: f64,
+}
+
+/// Meta-trains `method` from the random initialisation of `seed` (the study's pre-training of
+/// one method and seed, also what `metarl bench meta` times). `progress` is called after
+/// every meta-iteration with the iterations done.
+pub fn pretrain(
+    config: &GraspConfig,
+    method: Method,
+    seed: u64,
+    exec: &dyn Executor,
+    progress: &mut dyn FnMut(u64),
+) -> Result<Pretrained> {
+    let tasks = task_list(&config.train_targets()?);
+    let theta = config.finetune_inner().initial_params(seed)?;
+    let mut learner = config.learner(method, seed, tasks, theta)?;
+    let start_fingerprint = learner.theta().fingerprint();
+    let started = Instant::now();
+    let mut iterations = Vec::with_capacity(config.pretrain.iterations as usize);
+    for i in 0..config.pretrain.iterations {
+        iterations.push(learner.iterate(exec)?);
+        progress(i + 1);
+    }
+    Ok(Pretrained {
+        method,
+        seed,
+        start_fingerprint,
+        theta: learner.theta().clone(),
+        counts: learner.counts(),
+        iterations,
+        wall_seconds: started.elapsed().as_secs_f64(),
+    })
+}
+
+/// Runs the study into a new run folder.
+pub fn run(config: &GraspConfig, opts: &StudyOptions) -> Result<GraspSummary> {
+    config.validate()?;
+    let train = config.train_targets()?;
+    let test = config.test_targets()?;
+    let executor = LocalExecutor::new(opts.threads)?;
+    let run = RunDir::create(&opts.runs_root, "grasp-reach", opts.out.as_deref())?;
+    run.write_config(config)?;
+    let started = Instant::now();
+    let ft_inner = config.finetune_inner();
+    let seeds = &config.seeds;
+    let randoms = seeds
+        .iter()
+        .map(|&s| ft_inner.initial_params(s))
+        .collect::<Result<Vec<_>>>()?;
+    let say = |msg: String| {
+        if !opts.quiet {
+            eprintln!("{msg}");
+        }
+    };
+    say(format!(
+        "grasp-reach ({}): pre-training {} on {} train targets, {} iterations x {} seeds, on {} threads",
+        config.preset,
+        Method::META.map(Method::name).join(", "),
+        train.len(),
+        config.pretrain.iterations,
+        seeds.len(),
+        executor.threads()
+    ));
+
+    // Pre-training: method by method, so each method's wall time is its own.
+    let mut pre: Vec<Vec<Pretrained>> = Vec::new();
+    let pre_total = (Method::META.len() * seeds.len()) as u64 * config.pretrain.iterations;
+    let bar = metarl_records::progress::bar(pre_total, "meta-iters", opts.quiet);
+    for m in Method::META {
+        let mut per_seed = Vec::new();
+        for &seed in seeds {
+            let p = pretrain(config, m, seed, &executor, &mut |_| bar.inc(1))?;
+            bar.suspend(|| {
+                say(format!(
+                    "  {:<10} seed {:<6} {:>6.1} s, {} env steps",
+                    m.name(),
+                    seed,
+                    p.wall_seconds,
+                    p.counts.env_steps
+                ))
+            });
+            per_seed.push(p);
+        }
+        pre.push(per_seed);
+    }
+    bar.finish_and_clear();
+    let pretrain_seconds = started.elapsed().as_secs_f64();
+
+    // The fine-tuning plan, checked for fairness before it runs.
+    let mut plans = Vec::new();
+    for m in Method::ALL {
+        let (thetas, starts, meta_tasks, meta_inner): (Vec<&MetaParams>, Vec<u64>, _, _) =
+            match Method::META.iter().position(|x| *x == m) {
+                Some(i) => (
+                    pre[i].iter().map(|p| &p.theta).collect(),
+                    pre[i].iter().map(|p| p.start_fingerprint).collect(),
+                    Some(task_list(&train)),
+                    Some(config.meta_inner()),
+                ),
+                None => (
+                    randoms.iter().collect(),
+                    randoms.iter().map(MetaParams::fingerprint).collect(),
+                    None,
+                    None,
+                ),
+            };
+        plans.push(MethodPlan {
+            method: m,
+            start_fingerprints: starts,
+            meta_tasks,
+            meta_inner,
+            jobs: finetune::jobs(
+                &ft_inner,
+                &thetas,
+                seeds,
+                &test,
+                config.finetune.iterations,
+                config.finetune.eval_episodes,
+            ),
+        });
+    }
+    let mut rules = check_plan(&plans, &randoms, &test, &train, &ft_inner)?;
+    let per_method = seeds.len() * test.len();
+    say(format!(
+        "fine-tuning {} methods x {} targets x {} seeds, {} PPO iterations of {} samples",
+        plans.len(),
+        test.len(),
+        seeds.len(),
+        config.finetune.iterations,
+        ft_inner.samples_per_iteration()
+    ));
+    let ft_started = Instant::now();
+    let all_jobs: Vec<Job> = plans.iter().flat_map(|p| p.jobs.clone()).collect();
+    let results = crate::studies::run_jobs(
+        &executor,
+        executor.threads(),
+        &all_jobs,
+        "fine-tunes",
+        opts.quiet,
+    )?;
+    let finetune_seconds = ft_started.elapsed().as_secs_f64();
+    let by_method: Vec<&[JobResult]> = results.chunks(per_method).collect();
+    let ft_counts: Vec<(Method, Counts)> = Method::ALL
+        .iter()
+        .zip(&by_method)
+        .map(|(m, r)| (*m, finetune::total_counts(r)))
+        .collect();
+    rules.push(check_finetune_work(&ft_counts)?);
+
+    let aggs: Vec<Aggregate> = by_method
+        .iter()
+        .map(|r| finetune::aggregate(&finetune::curves(r, seeds.len(), test.len())))
+        .collect();
+    let methods: Vec<MethodSummary> = Method::ALL
+        .iter()
+        .enumerate()
+        .map(|(i, &m)| {
+            let p = pre.get(i).filter(|_| m != Method::Random);
+            let mut pc = Counts::default();
+            let mut pc_seed = Vec::new();
+            let mut secs = Vec::new();
+            if let Some(p) = p {
+                for x in p {
+                    pc.add(&x.counts);
+                    pc_seed.push(x.counts);
+                    secs.push(x.wall_seconds);
+                }
+            }
+            let fc = ft_counts[i].1;
+            let a = &aggs[i];
+            MethodSummary {
+                method: m.name().into(),
+                label: m.label().into(),
+                pretrain_seconds_per_seed: secs,
+                pretrain_counts: pc,
+                pretrain_counts_per_seed: pc_seed,
+                finetune_counts: fc,
+                total_env_steps: pc.env_steps + fc.env_steps,
+                total_gradient_steps: pc.inner_gradient_steps
+                    + pc.outer_steps
+                    + fc.inner_gradient_steps,
+                success_at_0: a.at(0),
+                success_at_1: a.at(1),
+                iterations_to_80: a.iterations_to_80(),
+                iterations_to_80_per_seed: a.iterations_to_80_per_seed(),
+                final_success: a.mean.last().copied().unwrap_or(f64::NAN),
+                final_success_seed_range: a.final_seed_range(),
+                theta_fingerprints: plans[i]
+                    .jobs
+                    .chunks(test.len())
+                    .map(|c| format!("{:016x}", c[0].params.fingerprint()))
+                    .collect(),
+                report: m.report(),
+            }
+        })
+        .collect();
+    let pretrain_time_table = methods
+        .iter()
+        .zip(Method::ALL)
+        .filter_map(|(s, m)| {
+            let minutes = m.report().pretrain_minutes?;
+            let secs = mean(&s.pretrain_seconds_per_seed);
+            Some(TimeRow {
+                method: s.method.clone(),
+                seconds: secs,
+                report_minutes: minutes,
+                times_faster: minutes * 60.0 / secs,
+            })
+        })
+        .collect();
+    let iterations_to_80_table = methods
+        .iter()
+        .map(|s| IterationsRow {
+            method: s.method.clone(),
+            iterations_to_80: s.iterations_to_80,
+            per_seed: s.iterations_to_80_per_seed.clone(),
+            report: s.report.iterations_to_80,
+            success_at_1: s.success_at_1,
+            report_success_at_1: s.report.success_at_1,
+        })
+        .collect();
+    let mut summary = GraspSummary {
+        study: "grasp-reach".into(),
+        preset: config.preset.clone(),
+        seeds: seeds.clone(),
+        train_targets: train.len(),
+        test_targets: test.len(),
+        pretrain_iterations: config.pretrain.iterations,
+        finetune_iterations: config.finetune.iterations,
+        samples_per_iteration: ft_inner.samples_per_iteration(),
+        threshold: SUCCESS_THRESHOLD,
+        mh_heads: config.pretrain.mh_reptile.heads,
+        success_measure: format!(
+            "deterministic policy evaluated before fine-tuning and after every PPO iteration, \
+             {} episode(s) per point; curve = mean over {} targets and {} seeds, band = min-max \
+             over seeds",
+            config.finetune.eval_episodes,
+            test.len(),
+            seeds.len()
+        ),
+        methods,
+        pretrain_time_table,
+        iterations_to_80_table,
+        claims: Vec::new(),
+        fairness: Fairness {
+            rules,
+            initial_fingerprints: randoms
+                .iter()
+                .map(|r| format!("{:016x}", r.fingerprint()))
+                .collect(),
+        },
+        pretrain_seconds,
+        finetune_seconds,
+        wall_seconds: started.elapsed().as_secs_f64(),
+        threads: executor.threads(),
+        run_dir: run.path.clone(),
+    };
+    summary.claims = claims(&summary);
+
+    write_pretrain_csv(&run, &pre)?;
+    let mut metrics = format!("method,{}\n", finetune::METRICS_HEADER);
+    let mut curve = format!("method,{}\n", finetune::curve_header(seeds));
+    for (m, (r, a)) in Method::ALL.iter().zip(by_method.iter().zip(&aggs)) {
+        let prefix = format!("{},", m.name());
+        finetune::metrics_rows(&mut metrics, &prefix, seeds, &test, r);
+        finetune::curve_rows(&mut curve, &prefix, a);
+    }
+    finetune::write_text(&run, "metrics.csv", &metrics)?;
+    finetune::write_text(&run, "curve.csv", &curve)?;
+    write_boards(&run, seeds, &aggs, &pre)?;
+    plot(&aggs, config).save_png(&run.file("success_vs_iteration.png"))?;
+    run.write_summary(&summary)?;
+    finetune::write_text(&run, "report.md", &report(config, &summary))?;
+    Ok(summary)
+}
+
+/// `tb/<method>-seed<seed>`: the fine-tuning curve and, for a meta-learner, its pre-training
+/// (`pretrain/train_success`, `pretrain/train_return`, `pretrain/theta_step` per
+/// meta-iteration).
+fn write_boards(
+    run: &RunDir,
+    seeds: &[u64],
+    aggs: &[Aggregate],
+    pre: &[Vec<Pretrained>],
+) -> Result<()> {
+    for (m, agg) in Method::ALL.iter().zip(aggs) {
+        for (&seed, success) in seeds.iter().zip(&agg.per_seed) {
+            let mut w = finetune::seed_board(run, m.name(), seed, success)?;
+            let mine = pre
+                .iter()
+                .flatten()
+                .filter(|p| p.method == *m && p.seed == seed);
+            for it in mine.flat_map(|p| &p.iterations) {
+                let step = it.iteration as i64;
+                if let Some(v) = it.success_rate {
+                    w.add_scalar("pretrain/train_success", step, v as f32)?;
+                }
+                if let Some(v) = it.mean_return {
+                    w.add_scalar("pretrain/train_return", step, v as f32)?;
+                }
+                w.add_scalar("pretrain/theta_step", step, it.theta_step as f32)?;
+            }
+            w.flush()?;
+        }
+    }
+    Ok(())
+}
+
+fn write_pretrain_csv(run: &RunDir, pre: &[Vec<Pretrained>]) -> Result<()> {
+    let mut s = String::from(
+        "method,seed,iteration,tasks,train_success,train_return,theta_step,env_steps,inner_gradient_steps\n",
+    );
+    let opt = |v: Option<f64>| v.map(|x| x.to_string()).unwrap_or_default();
+    for p in pre.iter().flatten() {
+        for it in &p.iterations {
+            let _ = writeln!(
+                s,
+                "{},{},{},{},{},{},{},{},{}",
+                p.method.name(),
+                p.seed,
+                it.iteration,
+                it.tasks,
+                opt(it.success_rate),
+                opt(it.mean_return),
+                it.theta_step,
+                it.counts.env_steps,
+                it.counts.inner_gradient_steps
+            );
+        }
+    }
+    finetune::write_text(run, "pretrain.csv", &s)
+}
