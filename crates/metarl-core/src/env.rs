@@ -263,6 +263,43 @@ pub mod state {
     }
 }
 
+/// A boxed environment is an environment, so vectorised envs and learners accept trait objects.
+impl<E: Env + ?Sized> Env for Box<E> {
+    fn name(&self) -> &str {
+        (**self).name()
+    }
+    fn observation_space(&self) -> &Space {
+        (**self).observation_space()
+    }
+    fn action_space(&self) -> &Space {
+        (**self).action_space()
+    }
+    fn reset(&mut self, seed: Option<u64>, obs: &mut [f32]) -> Result<()> {
+        (**self).reset(seed, obs)
+    }
+    fn step(&mut self, action: ActionRef<'_>, obs: &mut [f32]) -> Result<StepInfo> {
+        (**self).step(action, obs)
+    }
+    fn set_task(&mut self, task: &Task) -> Result<()> {
+        (**self).set_task(task)
+    }
+    fn task(&self) -> Task {
+        (**self).task()
+    }
+    fn max_episode_steps(&self) -> Option<usize> {
+        (**self).max_episode_steps()
+    }
+    fn reward_terms(&self) -> Vec<(&'static str, f64)> {
+        (**self).reward_terms()
+    }
+    fn save_state(&self) -> Result<Vec<u8>> {
+        (**self).save_state()
+    }
+    fn load_state(&mut self, state: &[u8]) -> Result<()> {
+        (**self).load_state(state)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

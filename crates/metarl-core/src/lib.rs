@@ -11,11 +11,11 @@ pub mod error;
 pub mod io;
 pub mod rng;
 pub mod space;
+pub mod stats;
 pub mod tabular;
 pub mod task;
 pub mod validate;
 pub mod vec_env;
-pub mod wrappers;
 
 pub use env::{ActionRef, Env, Step, StepInfo};
 pub use error::{Error, Result};

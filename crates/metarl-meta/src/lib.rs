@@ -9,8 +9,8 @@
 //!   [`inner`] and [`pg`]: the inner learners ([`inner::PpoInner`], [`pg::PgInner`]).
 //! - [`executor`]: the [`Executor`] trait and [`LocalExecutor`] (threads); results never
 //!   depend on the number of workers.
-//! - [`reptile::Reptile`] (N heads, optionally growing), [`maml::FoMaml`] and [`maml::Maml`]
-//!   (second-order), all [`MetaLearner`]s that count env steps, gradient steps and
+//! - [`reptile::Reptile`] (N heads, optionally growing), [`maml::Maml`] of
+//!   first or second order ([`maml::MamlOrder`]), all [`MetaLearner`]s that count env steps, gradient steps and
 //!   Hessian-vector products ([`inner_loop::Counts`]).
 //!
 //! - [`mql`]: Meta-Q-Learning's pieces: GRU context encoder, propensity model, importance
@@ -37,7 +37,7 @@ pub use executor::{Executor, ExecutorProfile, LocalExecutor, WorkerProfile};
 pub use inner::PpoInner;
 pub use inner_loop::{Counts, EnvSpec, InnerLearner, IterationStats, JobOutput, JobResult, Work};
 pub use job::{InnerConfig, Job, adapt};
-pub use maml::{FoMaml, FoMamlConfig, Maml, MamlConfig};
+pub use maml::{FoMamlConfig, Maml, MamlConfig, MamlOrder};
 pub use outer::{MetaIterationStats, MetaLearner};
 pub use params::MetaParams;
 pub use pg::PgInner;

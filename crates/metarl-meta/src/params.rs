@@ -6,7 +6,7 @@
 //! would see differently scaled observations.
 
 use metarl_algos::ppo::{Ppo, PpoParams};
-use metarl_core::wrappers::RunningStats;
+use metarl_core::stats::RunningStats;
 use metarl_core::{Error, Result};
 use serde::{Deserialize, Serialize};
 
@@ -32,7 +32,7 @@ mod f32_bits {
 /// Serialises [`RunningStats`] as bit patterns (the JSON number parser is not trusted with
 /// the last bit of an `f64` by every reader a job may pass through).
 mod stats_bits {
-    use metarl_core::wrappers::RunningStats;
+    use metarl_core::stats::RunningStats;
     use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
     #[derive(Serialize, Deserialize)]

@@ -39,9 +39,9 @@ use crate::inner_loop::{
 };
 use crate::params::MetaParams;
 use metarl_algos::ppo::{Ppo, PpoConfig};
+use metarl_core::stats::RunningStats;
 use metarl_core::validate::{Validate, at_least, in_closed, positive};
 use metarl_core::vec_env::{ActionBatch, Actions};
-use metarl_core::wrappers::RunningStats;
 use metarl_core::{ActionRef, Env, Error, Result, Space, Task, derive_seed, rng_from};
 use metarl_nn::{
     ActionHead, Activation, Categorical, DiagGaussian, Mlp, MlpPolicy, PolicyWorkspace,

@@ -102,13 +102,39 @@ pub struct ReptileConfig {
     pub seed: u64,
 }
 
+/// The outer step as it runs: [`ReptileStep`] with its optimiser state, built from the config
+/// once, so the step and its state cannot disagree.
+enum Outer {
+    /// `theta += beta * (mean phi - theta)`.
+    Interpolate { beta: f32 },
+    /// Adam on the pseudo-gradient, with its moments.
+    Adam(OuterAdam),
+}
+
+impl Outer {
+    /// The optimiser state a checkpoint holds (none for interpolation).
+    fn adam(&self) -> Option<&OuterAdam> {
+        match self {
+            Outer::Interpolate { .. } => None,
+            Outer::Adam(adam) => Some(adam),
+        }
+    }
+
+    fn adam_mut(&mut self) -> Option<&mut OuterAdam> {
+        match self {
+            Outer::Interpolate { .. } => None,
+            Outer::Adam(adam) => Some(adam),
+        }
+    }
+}
+
 /// Reptile / multi-headed Reptile.
 pub struct Reptile {
     config: ReptileConfig,
     name: String,
     tasks: Vec<Task>,
     theta: MetaParams,
-    adam: Option<OuterAdam>,
+    outer: Outer,
     iteration: u64,
     counts: Counts,
 }
@@ -128,14 +154,14 @@ impl Reptile {
         if tasks.is_empty() {
             return Err(Error::invalid("meta-training tasks", 0, "at least 1"));
         }
-        let adam = match config.step {
+        let outer = match config.step {
             ReptileStep::Interpolate { beta } => {
                 if !(beta > 0.0 && beta <= 1.0) {
                     return Err(Error::invalid("reptile.beta", beta, "0 < beta <= 1"));
                 }
-                None
+                Outer::Interpolate { beta }
             }
-            ReptileStep::Adam { lr } => Some(OuterAdam::new(&theta, lr)?),
+            ReptileStep::Adam { lr } => Outer::Adam(OuterAdam::new(&theta, lr)?),
         };
         let name = if config.heads == HeadSchedule::fixed(1) {
             "reptile"
@@ -147,7 +173,7 @@ impl Reptile {
             config,
             tasks,
             theta,
-            adam,
+            outer,
             iteration: 0,
             counts: Counts::default(),
         })
@@ -179,20 +205,15 @@ impl Reptile {
         let phis: Vec<&MetaParams> = results.iter().map(|r| &r.params).collect();
         let mean_phi = MetaParams::mean(&phis)?;
         let before = self.theta.clone();
-        match (&self.config.step, self.adam.as_mut()) {
-            (ReptileStep::Adam { .. }, Some(adam)) => {
+        match &mut self.outer {
+            Outer::Adam(adam) => {
                 let mut gp = self.theta.policy.clone();
                 let mut gv = self.theta.value.clone();
                 metarl_nn::params::axpy(-1.0, &mean_phi.policy, &mut gp);
                 metarl_nn::params::axpy(-1.0, &mean_phi.value, &mut gv);
                 adam.step(&mut self.theta, &gp, &gv)?;
             }
-            (ReptileStep::Interpolate { beta }, _) => self.theta.move_towards(&mean_phi, *beta)?,
-            (ReptileStep::Adam { .. }, None) => {
-                return Err(Error::Other(
-                    "Reptile's Adam outer step has no optimiser".into(),
-                ));
-            }
+            Outer::Interpolate { beta } => self.theta.move_towards(&mean_phi, *beta)?,
         }
         // The normaliser follows the adapted learners: it describes the observations phi saw.
         self.theta.obs_stats = mean_phi.obs_stats;
@@ -233,7 +254,7 @@ impl MetaLearner for Reptile {
             prefix,
             &self.name,
             &self.theta,
-            self.adam.as_ref(),
+            self.outer.adam(),
             self.iteration,
             &self.counts,
         )
@@ -246,7 +267,7 @@ impl MetaLearner for Reptile {
             OuterState {
                 name: &self.name,
                 theta: &mut self.theta,
-                adam: self.adam.as_mut(),
+                adam: self.outer.adam_mut(),
                 iteration: &mut self.iteration,
                 counts: &mut self.counts,
             },

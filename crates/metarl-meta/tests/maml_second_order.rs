@@ -12,9 +12,17 @@ use metarl_envs::nav2d::GoalDistribution;
 use metarl_meta::pg::{PgBatch, batch_seed, inner_step, maml_gradient};
 use metarl_meta::{
     EnvSpec, Executor, InnerConfig, InnerLearner, Job, JobOutput, LocalExecutor, Maml, MamlConfig,
-    MetaLearner, MetaParams, PgInner, PpoInner,
+    MamlOrder, MetaLearner, MetaParams, PgInner, PpoInner,
 };
 use metarl_nn::gradcheck::{PolicyRef, RefActions, central_differences, max_error};
+
+/// The second-order settings of `m`.
+fn config_of(m: &Maml) -> MamlConfig {
+    match m.order() {
+        MamlOrder::Second(c) => c.clone(),
+        MamlOrder::First(_) => panic!("a first-order MAML in the second-order tests"),
+    }
+}
 
 /// nav2d with 20-step episodes (every goal is at most 8 steps away at the default speed).
 fn pg(activation: &str, hidden: Vec<usize>) -> PgInner {
@@ -212,7 +220,7 @@ fn maml(threads_seed: u64, tasks: Vec<Task>) -> Maml {
         meta_lr: 1e-2,
         seed: threads_seed,
     };
-    Maml::new(cfg, tasks, theta).unwrap()
+    Maml::second_order(cfg, tasks, theta).unwrap()
 }
 
 #[test]
@@ -220,9 +228,9 @@ fn thread_count_does_not_change_results_and_jobs_survive_json() {
     let run = |threads: usize| {
         let exec = LocalExecutor::new(threads).unwrap();
         let mut m = maml(3, goals(6, 1));
-        let mut cfg = m.config().clone();
+        let mut cfg = config_of(&m);
         cfg.inner_steps = 2;
-        let mut m2 = Maml::new(cfg, goals(6, 1), m.theta().clone()).unwrap();
+        let mut m2 = Maml::second_order(cfg, goals(6, 1), m.theta().clone()).unwrap();
         for _ in 0..2 {
             m.iterate(&exec).unwrap();
             m2.iterate(&exec).unwrap();
@@ -275,10 +283,10 @@ fn thread_count_does_not_change_results_and_jobs_survive_json() {
 #[test]
 fn configurations_are_checked_before_work() {
     let tasks = goals(3, 1);
-    let good = maml(1, tasks.clone()).config().clone();
+    let good = config_of(&maml(1, tasks.clone()));
     let theta = good.pg.initial_params(1).unwrap();
     let err = |cfg: MamlConfig, theta: &MetaParams| {
-        Maml::new(cfg, tasks.clone(), theta.clone())
+        Maml::second_order(cfg, tasks.clone(), theta.clone())
             .err()
             .expect("must be refused")
             .to_string()
@@ -309,7 +317,7 @@ fn configurations_are_checked_before_work() {
     assert!(err(c, &theta).contains("activation"));
     let small = pg("tanh", vec![4]).initial_params(1).unwrap();
     assert!(err(good.clone(), &small).contains("policy parameters"));
-    assert!(Maml::new(good, vec![], theta.clone()).is_err());
+    assert!(Maml::second_order(good, vec![], theta.clone()).is_err());
 
     // PPO is not differentiated through: a second-order job with it is refused.
     let ppo = PpoInner {
@@ -375,7 +383,7 @@ fn meta_training_improves_the_return_after_one_adaptation_step() {
     // and -4.44 after one step; the margin asserted below (1.0) is under half the smallest.
     let exec = LocalExecutor::available();
     let mut m = maml(11, goals(40, 100));
-    let pg = m.config().pg.clone();
+    let pg = config_of(&m).pg;
     let start = m.theta().clone();
     let held_out = goals(10, 200);
     let (pre0, post0) = one_step_returns(&pg, &start, &held_out, 4, &exec);

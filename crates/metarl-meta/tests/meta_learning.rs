@@ -9,9 +9,8 @@ use metarl_core::vec_env::VecEnv;
 use metarl_envs::reach::tasks;
 use metarl_meta::outer::inner_seed;
 use metarl_meta::{
-    EnvSpec, Executor, FoMaml, FoMamlConfig, HeadSchedule, InnerConfig, InnerLearner, Job,
-    JobOutput, LocalExecutor, MetaLearner, MetaParams, PpoInner, Reptile, ReptileConfig,
-    ReptileStep,
+    EnvSpec, Executor, FoMamlConfig, HeadSchedule, InnerConfig, InnerLearner, Job, JobOutput,
+    LocalExecutor, Maml, MetaLearner, MetaParams, PpoInner, Reptile, ReptileConfig, ReptileStep,
 };
 
 /// Point3d with 5 cm steps and 50-step episodes: every target is 6-10 steps away, so PPO
@@ -191,7 +190,7 @@ fn thread_count_does_not_change_results() {
             meta_lr: 1e-3,
             seed: 5,
         };
-        let mut m = FoMaml::new(cfg, train_tasks(), theta).unwrap();
+        let mut m = Maml::first_order(cfg, train_tasks(), theta).unwrap();
         for _ in 0..2 {
             m.iterate(&exec).unwrap();
         }

@@ -7,12 +7,17 @@
 use metarl_core::rng_from;
 use metarl_meta::mql::{
     ContextEncoder, ContextShape, ContextWorkspace, History, LogisticConfig, LogisticRegression,
-    WeightConfig, add_proximal_grad, effective_sample_size, propensity_weights,
-    proximal_coefficient, proximal_penalty,
+    WeightConfig, effective_sample_size, propensity_weights, proximal_coefficient,
 };
 use metarl_nn::gradcheck::{central_differences, max_error};
 use metarl_nn::{Activation, Adam, AdamConfig, Mlp, init};
 use rand_distr::{Distribution, StandardNormal};
+
+/// The value of the proximal term, `lambda ||theta - anchor||²` (its gradient discarded).
+fn proximal_penalty(theta: &[f32], anchor: &[f32], lambda: f64) -> f64 {
+    let mut scratch = vec![0.0; theta.len()];
+    metarl_nn::params::add_proximal(theta, anchor, lambda, &mut scratch)
+}
 
 fn cfg(c: f64, standardize: bool) -> LogisticConfig {
     LogisticConfig {
@@ -339,7 +344,7 @@ fn proximal_term_keeps_adapted_parameters_nearer_the_anchor_as_lambda_grows() {
                 .collect();
             g.fill(0.0);
             net.backward(&p, &mut ws, &d, &mut g, None);
-            add_proximal_grad(&p, &meta, lambda, &mut g);
+            metarl_nn::params::add_proximal(&p, &meta, lambda, &mut g);
             adam.step(&mut p, &g);
         }
         assert!(proximal_penalty(&p, &meta, lambda).is_finite());

@@ -140,6 +140,23 @@ pub fn all_finite(x: &[f32]) -> bool {
     x.iter().all(|v| v.is_finite())
 }
 
+/// The proximal term `coef * ||theta - anchor||^2`, which keeps `theta` near `anchor` (TD3's
+/// optional regulariser, MQL's adaptation): adds its gradient `2 coef (theta - anchor)` into
+/// `grad` and returns its value.
+///
+/// The coefficient multiplies the squared distance itself, as MQL's code has it; the MQL paper
+/// writes `(λ / 2) ||θ - θ_meta||²`, the same term with the coefficient doubled.
+pub fn add_proximal(theta: &[f32], anchor: &[f32], coef: f64, grad: &mut [f32]) -> f64 {
+    same_len(theta.len(), anchor.len(), "proximal term");
+    same_len(theta.len(), grad.len(), "proximal term gradient");
+    // 2 * coef is exact in f32 as in f64, so this is the same bits however it is grouped.
+    let c = (2.0 * coef) as f32;
+    for ((g, &t), &a) in grad.iter_mut().zip(theta).zip(anchor) {
+        *g += c * (t - a);
+    }
+    coef * f64::from(sq_distance(theta, anchor))
+}
+
 /// The parameter fingerprint: FNV-1a over the little-endian bytes of every value of
 /// `vectors`, in order. Equal for bit-identical parameters, and the same however the values
 /// are split into vectors; what run summaries print so two runs can be compared at a glance.

@@ -655,7 +655,7 @@ impl Td3Agent {
             critic_net.backward(p2, &mut s.ws_q2, &s.dq2, g2, None);
         }
         if let Some(p) = &opts.proximal {
-            st.proximal = add_proximal(critics, p.critics, p.coef, &mut s.grad_critics);
+            st.proximal = params::add_proximal(critics, p.critics, p.coef, &mut s.grad_critics);
         }
         let norm = global_norm(&[&s.grad_critics]);
         if !norm.is_finite() {
@@ -775,7 +775,7 @@ impl Td3Agent {
             );
         }
         if let Some(p) = &opts.proximal {
-            st.proximal = add_proximal(actor, p.actor, p.coef, &mut s.grad_actor);
+            st.proximal = params::add_proximal(actor, p.actor, p.coef, &mut s.grad_actor);
         }
         let norm = global_norm(&[&s.grad_actor]);
         if !norm.is_finite() {
@@ -900,13 +900,4 @@ fn actor_forward(
             row[j] = row[j] * scale[j] + bias[j];
         }
     }
-}
-
-/// Adds `coef * ||theta - anchor||^2` to a loss: its gradient into `grad`, its value returned.
-fn add_proximal(theta: &[f32], anchor: &[f32], coef: f64, grad: &mut [f32]) -> f64 {
-    let c = coef as f32;
-    for ((g, &t), &a) in grad.iter_mut().zip(theta).zip(anchor) {
-        *g += 2.0 * c * (t - a);
-    }
-    coef * f64::from(params::sq_distance(theta, anchor))
 }

@@ -22,8 +22,8 @@ use metarl_core::validate::{Validate, at_least, one_of};
 use metarl_core::{Error, Result, Task};
 use metarl_envs::reach::tasks;
 use metarl_meta::{
-    EnvSpec, Executor, FoMaml, FoMamlConfig, HeadSchedule, InnerConfig, InnerLearner,
-    LocalExecutor, MetaLearner, MetaParams, PpoInner, Reptile, ReptileConfig, ReptileStep,
+    EnvSpec, Executor, FoMamlConfig, HeadSchedule, InnerConfig, InnerLearner, LocalExecutor, Maml,
+    MetaLearner, MetaParams, PpoInner, Reptile, ReptileConfig, ReptileStep,
 };
 use metarl_nn::Checkpoint;
 use metarl_records::config::{Layer, resolve};
@@ -199,7 +199,7 @@ impl MetaTrainConfig {
                     theta,
                 )?)
             }
-            "maml-fo" => Box::new(FoMaml::new(
+            "maml-fo" => Box::new(Maml::first_order(
                 FoMamlConfig {
                     inner,
                     inner_iterations: self.inner_iterations,

@@ -46,6 +46,8 @@ use std::time::Instant;
 pub const CHECKPOINT: &str = "checkpoint.safetensors";
 /// Training episodes over which the summary's recent return and success rate are taken.
 pub const RECENT_WINDOW: usize = 20;
+/// Seed stream of the final evaluation: `derive_seed(seed, [STREAM_EVAL])`.
+const STREAM_EVAL: u64 = 7;
 /// Default `steps_per_iteration` of DQN and TD3.
 pub const OFF_POLICY_STEPS_PER_ITERATION: u64 = 1_000;
 
@@ -705,7 +707,7 @@ fn run_loop(
         Some(learner.evaluate(
             env.as_mut(),
             config.eval_episodes,
-            derive_seed(config.seed, &[7]),
+            derive_seed(config.seed, &[STREAM_EVAL]),
             max_steps,
         )?)
     } else {

@@ -33,7 +33,6 @@ use super::propensity::{
     LogisticConfig, LogisticRegression, WeightConfig, effective_sample_size, propensity_weights,
     proximal_coefficient,
 };
-use super::proximal::add_proximal_grad;
 use super::replay::{ContextReplay, MqlBatch, sample_tasks};
 use metarl_algos::eval::EvalStats;
 use metarl_algos::td3::{Proximal, Td3Agent, Td3Batch, Td3Config, UpdateOptions, UpdateStats};
@@ -45,6 +44,36 @@ use metarl_nn::{Checkpoint, params};
 use rand::Rng as _;
 use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
+
+/// Seed streams of meta-training, each `derive_seed(learner seed, [stream, ...])`.
+mod stream {
+    /// Exploration of global step t: `[ACTION, t]`.
+    pub const ACTION: u64 = 0;
+    /// Minibatches and target noise of update k: `[UPDATE, k]`.
+    pub const UPDATE: u64 = 1;
+    /// Initial parameters: the TD3 agent's `[NETWORKS]`, the context encoders' under it.
+    pub const NETWORKS: u64 = 2;
+    /// Episode resets of training task k: `[RESET, k, episode]`.
+    pub const RESET: u64 = 3;
+    /// The actor's context encoder: `[NETWORKS, ENCODER_ACTOR]`.
+    pub const ENCODER_ACTOR: u64 = 3;
+    /// The critics' context encoder: `[NETWORKS, ENCODER_CRITIC]`.
+    pub const ENCODER_CRITIC: u64 = 4;
+}
+
+/// Seed streams of one adaptation, each `derive_seed(adaptation seed, [stream, ...])`.
+mod adapt_stream {
+    /// Resets of the new task's episodes: `[RESET, episode]`.
+    pub const RESET: u64 = 0;
+    /// Exploration of new-task step t: `[EXPLORE, t]`.
+    pub const EXPLORE: u64 = 1;
+    /// The propensity model's fit: `[PROPENSITY]`.
+    pub const PROPENSITY: u64 = 2;
+    /// TD3 update u on the new-task data: `[NEW_TASK_UPDATE, u]`.
+    pub const NEW_TASK_UPDATE: u64 = 3;
+    /// Weighted proximal update u on the meta-training buffers: `[META_UPDATE, u]`.
+    pub const META_UPDATE: u64 = 4;
+}
 
 /// How MQL adapts to a new task; every piece can be switched off for ablations.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -322,7 +351,7 @@ impl MqlNets {
         e.grad.resize(e.net.num_params(), 0.0);
         e.net.backward(&e.critic, &mut e.ws_c, &e.gctx, &mut e.grad);
         if let Some((a, coef)) = prox {
-            add_proximal_grad(&e.critic, &a.enc_critic, coef, &mut e.grad);
+            params::add_proximal(&e.critic, &a.enc_critic, coef, &mut e.grad);
         }
         check(&e.grad, "critic context gradient", step)?;
         e.adam_critic.step(&mut e.critic, &e.grad);
@@ -331,7 +360,7 @@ impl MqlNets {
             e.grad.fill(0.0);
             e.net.backward(&e.actor, &mut e.ws_a, &e.gctx, &mut e.grad);
             if let Some((a, coef)) = prox {
-                add_proximal_grad(&e.actor, &a.enc_actor, coef, &mut e.grad);
+                params::add_proximal(&e.actor, &a.enc_actor, coef, &mut e.grad);
             }
             check(&e.grad, "actor context gradient", step)?;
             e.adam_actor.step(&mut e.actor, &e.grad);
@@ -493,12 +522,18 @@ impl Mql {
             config.td3.clone(),
             feat,
             action_space,
-            derive_seed(seed, &[2]),
+            derive_seed(seed, &[stream::NETWORKS]),
         )?;
         let enc = if config.context {
             let net = ContextEncoder::new(shape)?;
-            let actor = net.init(&mut rng_from(derive_seed(seed, &[2, 3])));
-            let critic = net.init(&mut rng_from(derive_seed(seed, &[2, 4])));
+            let actor = net.init(&mut rng_from(derive_seed(
+                seed,
+                &[stream::NETWORKS, stream::ENCODER_ACTOR],
+            )));
+            let critic = net.init(&mut rng_from(derive_seed(
+                seed,
+                &[stream::NETWORKS, stream::ENCODER_CRITIC],
+            )));
             let adam = AdamConfig {
                 lr: config.td3.learning_rate as f32,
                 eps: config.td3.adam_eps as f32,
@@ -816,7 +851,7 @@ impl Mql {
         let ep = &mut self.episodes[k];
         if !ep.active {
             env.reset(
-                Some(derive_seed(self.seed, &[3, k as u64, ep.count])),
+                Some(derive_seed(self.seed, &[stream::RESET, k as u64, ep.count])),
                 &mut ep.obs,
             )?;
             check(&ep.obs, "observation", t)?;
@@ -825,7 +860,7 @@ impl Mql {
             ep.ret = 0.0;
             ep.active = true;
         }
-        let mut rng = rng_from(derive_seed(self.seed, &[0, t]));
+        let mut rng = rng_from(derive_seed(self.seed, &[stream::ACTION, t]));
         let random = t < self.config.td3.learning_starts;
         let action = Self::explore(
             &mut self.nets,
@@ -863,7 +898,10 @@ impl Mql {
     }
 
     fn update_once(&mut self) -> Result<UpdateStats> {
-        let mut rng = rng_from(derive_seed(self.seed, &[1, self.counters.updates]));
+        let mut rng = rng_from(derive_seed(
+            self.seed,
+            &[stream::UPDATE, self.counters.updates],
+        ));
         self.batch.clear();
         sample_tasks(
             &self.buffers,
@@ -932,12 +970,15 @@ impl Mql {
         };
         for t in 0..cfg.new_task_steps {
             if !ep.active {
-                env.reset(Some(derive_seed(seed, &[0, ep.count])), &mut ep.obs)?;
+                env.reset(
+                    Some(derive_seed(seed, &[adapt_stream::RESET, ep.count])),
+                    &mut ep.obs,
+                )?;
                 ep.history.clear();
                 ep.pos = 0;
                 ep.active = true;
             }
-            let mut rng = rng_from(derive_seed(seed, &[1, t as u64]));
+            let mut rng = rng_from(derive_seed(seed, &[adapt_stream::EXPLORE, t as u64]));
             let a = Self::explore(
                 &mut nets,
                 &self.config.td3,
@@ -970,7 +1011,7 @@ impl Mql {
         // Before meta-training there is no meta-training data to weigh (or to step on).
         let have_meta = self.buffers.iter().any(|b| !b.is_empty());
         let model = if cfg.propensity && have_meta {
-            let mut rng = rng_from(derive_seed(seed, &[2]));
+            let mut rng = rng_from(derive_seed(seed, &[adapt_stream::PROPENSITY]));
             let mut meta = MqlBatch::default();
             sample_tasks(&self.buffers, &mut rng, cfg.propensity_samples, &mut meta);
             let mut newb = MqlBatch::default();
@@ -1017,7 +1058,10 @@ impl Mql {
         let mut b = MqlBatch::default();
         let bs = self.config.td3.batch_size;
         for u in 0..cfg.new_task_updates {
-            let mut rng = rng_from(derive_seed(seed, &[3, u as u64]));
+            let mut rng = rng_from(derive_seed(
+                seed,
+                &[adapt_stream::NEW_TASK_UPDATE, u as u64],
+            ));
             b.clear();
             new_buf.sample_into(&mut rng, bs, 0, &mut b);
             nets.update(&b, None, prox, &mut rng, step)?;
@@ -1025,7 +1069,7 @@ impl Mql {
         // 5. Weighted proximal steps on the meta-training buffers.
         let meta_updates = if have_meta { cfg.meta_updates } else { 0 };
         for u in 0..meta_updates {
-            let mut rng = rng_from(derive_seed(seed, &[4, u as u64]));
+            let mut rng = rng_from(derive_seed(seed, &[adapt_stream::META_UPDATE, u as u64]));
             b.clear();
             sample_tasks(&self.buffers, &mut rng, bs, &mut b);
             let w: Option<Vec<f32>> = model.as_ref().map(|m| {

@@ -7,14 +7,14 @@
 //!   meta-training context features, the clipped importance weights it gives the
 //!   meta-training data, their effective sample size and the proximal coefficient
 //!   `λ = 1 - ESS`;
-//! - [`proximal`]: the proximal term `λ ||θ - θ_meta||²` and its gradient;
+//! - the proximal term `λ ||θ - θ_meta||²` and its gradient are
+//!   [`metarl_nn::params::add_proximal`], shared with TD3;
 //! - [`replay`]: per-task buffers that rebuild histories from neighbouring rows;
 //! - [`learner`]: [`Mql`], TD3 with context over per-task buffers, and its adaptation.
 
 pub mod context;
 pub mod learner;
 pub mod propensity;
-pub mod proximal;
 pub mod replay;
 
 pub use context::{ContextEncoder, ContextShape, ContextWorkspace, History};
@@ -23,5 +23,4 @@ pub use propensity::{
     LogisticConfig, LogisticRegression, WeightConfig, effective_sample_size, propensity_weights,
     proximal_coefficient,
 };
-pub use proximal::{add_proximal_grad, proximal_penalty};
 pub use replay::{ContextReplay, MqlBatch};

@@ -7,7 +7,7 @@ use metarl_core::{Error, Result, Task, derive_seed};
 use metarl_envs::reach::kinematics::Vec3;
 use metarl_envs::reach::tasks;
 use metarl_meta::{
-    EnvSpec, FoMaml, FoMamlConfig, HeadSchedule, InnerConfig, MetaLearner, MetaParams, PpoInner,
+    EnvSpec, FoMamlConfig, HeadSchedule, InnerConfig, Maml, MetaLearner, MetaParams, PpoInner,
     Reptile, ReptileConfig, ReptileStep,
 };
 use serde::{Deserialize, Serialize};
@@ -403,7 +403,7 @@ impl GraspConfig {
             seed: run_seed,
         };
         Ok(match method {
-            Method::Maml => Box::new(FoMaml::new(
+            Method::Maml => Box::new(Maml::first_order(
                 FoMamlConfig {
                     inner: inner.clone(),
                     inner_iterations: self.pretrain.maml.inner_iterations,

@@ -20,6 +20,17 @@ use std::time::Instant;
 /// File name ending of a finished cell's policy: `cells/<family>-seed<seed>.policy.safetensors`.
 pub const POLICY_SUFFIX: &str = ".policy.safetensors";
 
+/// Seed streams of a cell, under its seed: the MT-PPO learner `[STREAM_MTPPO]`, the MQL
+/// learner `[STREAM_MQL]`, evaluation task k at evaluation point p `[STREAM_EVAL, p, k]`, and
+/// under an evaluation episode's seed, its MQL adaptation `[STREAM_ADAPT]`.
+const STREAM_MTPPO: u64 = 0;
+/// See [`STREAM_MTPPO`].
+const STREAM_MQL: u64 = 1;
+/// See [`STREAM_MTPPO`].
+const STREAM_ADAPT: u64 = 1;
+/// See [`STREAM_MTPPO`].
+const STREAM_EVAL: u64 = 9;
+
 /// Where and how often the cells of a study checkpoint.
 pub(super) struct Cells {
     dir: PathBuf,
@@ -426,7 +437,7 @@ fn run_mql(
             split.train.len(),
             env0.observation_space(),
             env0.action_space(),
-            derive_seed(seed, &[1]),
+            derive_seed(seed, &[STREAM_MQL]),
         )?,
         Some(ck) => {
             let mql = Mql::load(ck, "mql", env0.observation_space(), env0.action_space())?;
@@ -458,7 +469,7 @@ fn run_mql(
         recent.clear();
         if adapt {
             let adapted = evaluate_all(split, make, seed, point, |mut env, _, s| {
-                let (mut nets, st) = mql.adapt(env.as_mut(), derive_seed(s, &[1]))?;
+                let (mut nets, st) = mql.adapt(env.as_mut(), derive_seed(s, &[STREAM_ADAPT]))?;
                 adapt_stats.push(st);
                 Ok(mql
                     .evaluate_adapted(&mut nets, env.as_mut(), episodes, s, max_steps)?
@@ -617,7 +628,13 @@ fn evaluate_all(
         .iter()
         .zip(&split.eval_ids)
         .enumerate()
-        .map(|(k, (task, id))| eval(make(task)?, *id, derive_seed(seed, &[9, point, k as u64])))
+        .map(|(k, (task, id))| {
+            eval(
+                make(task)?,
+                *id,
+                derive_seed(seed, &[STREAM_EVAL, point, k as u64]),
+            )
+        })
         .collect()
 }
 
@@ -635,7 +652,7 @@ fn run_mtppo(
         split.train.clone(),
         env0.observation_space(),
         env0.action_space(),
-        derive_seed(seed, &[0]),
+        derive_seed(seed, &[STREAM_MTPPO]),
     )?;
     let steps = config.mtppo.ppo.num_steps;
     let per_iter = (mt.num_envs() * steps) as u64;
