@@ -158,3 +158,25 @@ pub(crate) fn matching_replay(
     }
     Ok(replay)
 }
+
+/// `steps` environment steps of a single-environment learner as one `metarl train` iteration:
+/// `step` takes one and says which episode it finished and which update it made, if any;
+/// returns the finished episodes and the updates, in order.
+pub(crate) fn collect_steps<U>(
+    steps: u64,
+    mut step: impl FnMut() -> Result<(Option<EpisodeStats>, Option<U>)>,
+) -> Result<(Vec<crate::learner::FinishedEpisode>, Vec<U>)> {
+    let (mut episodes, mut updates) = (Vec::new(), Vec::new());
+    for _ in 0..steps {
+        let (episode, update) = step()?;
+        if let Some(e) = episode {
+            episodes.push(crate::learner::FinishedEpisode {
+                episode_return: e.ret,
+                length: e.length,
+                success: e.success,
+            });
+        }
+        updates.extend(update);
+    }
+    Ok((episodes, updates))
+}

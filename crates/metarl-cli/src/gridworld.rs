@@ -6,6 +6,7 @@ use metarl_algos::tabular::SolveMethod;
 use metarl_core::{Error, Result};
 use metarl_lab::runs::gridworld::{self as lab, LearnOptions, Resolved};
 use metarl_records::config::Layer;
+use metarl_records::run::RunOptions;
 use std::path::PathBuf;
 
 #[derive(Subcommand, Debug)]
@@ -242,11 +243,9 @@ pub fn run(cmd: GridCmd) -> Result<()> {
         } => {
             let r = resolve(&world, Some(&learn))?;
             let opts = LearnOptions {
-                runs_root: runs,
-                out,
+                run: RunOptions::new(runs, out, 1, quiet || format == Format::Json),
                 gif,
                 png,
-                quiet: quiet || format == Format::Json,
             };
             let summary = lab::learn(&r, &opts)?;
             match format {

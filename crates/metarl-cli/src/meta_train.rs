@@ -9,8 +9,9 @@
 use crate::{Format, print_json};
 use clap::Args;
 use metarl_core::{Error, Result};
-use metarl_lab::runs::meta_train::{self as lab, MetaTrainOptions};
+use metarl_lab::runs::meta_train as lab;
 use metarl_records::config::Layer;
+use metarl_records::run::RunOptions;
 use std::path::PathBuf;
 
 /// Arguments of `metarl meta-train`.
@@ -170,12 +171,7 @@ fn hand_over(a: &MetaTrainArgs) -> Result<()> {
 
 /// Runs `metarl meta-train`.
 pub fn run(a: MetaTrainArgs) -> Result<()> {
-    let opts = MetaTrainOptions {
-        runs_root: a.runs.clone(),
-        out: a.out.clone(),
-        quiet: a.quiet,
-        stop_after: None,
-    };
+    let opts = RunOptions::new(a.runs.clone(), a.out.clone(), 1, a.quiet);
     let summary = match &a.resume {
         Some(dir) => {
             let conflicting = a.config.is_some()

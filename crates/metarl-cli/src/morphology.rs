@@ -4,8 +4,11 @@ use crate::{Format, print_json, threads};
 use clap::Args;
 use metarl_core::validate::Validate;
 use metarl_core::{Error, Result};
-use metarl_lab::studies::morphology::{self, MorphologyConfig, MorphologySummary, StudyOptions};
+use metarl_lab::studies::morphology::{
+    self, MorphologyConfig, MorphologyOptions, MorphologySummary,
+};
 use metarl_records::config::Layer;
+use metarl_records::run::RunOptions;
 use std::path::PathBuf;
 
 /// Arguments of `metarl study morphology`.
@@ -155,10 +158,10 @@ pub fn run(a: MorphologyArgs) -> Result<()> {
     };
     let summary = morphology::run(
         &config,
-        &StudyOptions {
+        &MorphologyOptions {
             resume,
             checkpoint_every: a.checkpoint_every,
-            ..StudyOptions::new(a.runs, out, threads, a.quiet)
+            ..MorphologyOptions::new(RunOptions::new(a.runs, out, threads, a.quiet))
         },
     )?;
     match a.format {

@@ -6,7 +6,8 @@ use crate::{Format, print_json, threads};
 use clap::{Args, Subcommand};
 use metarl_core::Result;
 use metarl_lab::studies::grasp::{self, GraspConfig, GraspSummary};
-use metarl_lab::studies::reach::{self, StudyConfig, StudyOptions, StudySummary};
+use metarl_lab::studies::reach::{self, StudyConfig, StudySummary};
+use metarl_records::run::RunOptions;
 use std::path::PathBuf;
 
 /// The studies.
@@ -110,12 +111,7 @@ fn grasp_reach(a: GraspReachArgs) -> Result<()> {
     let config = grasp_config(&a.preset, &a.set, a.seed)?;
     let summary = grasp::run(
         &config,
-        &StudyOptions {
-            runs_root: a.runs,
-            out: a.out,
-            threads: threads(a.threads)?,
-            quiet: a.quiet,
-        },
+        &RunOptions::new(a.runs, a.out, threads(a.threads)?, a.quiet),
     )?;
     match a.format {
         Format::Json => print_json(&summary),
@@ -182,15 +178,7 @@ fn reach_ppo(a: ReachPpoArgs) -> Result<()> {
     // values stop here, before a run folder exists.
     let config = metarl_records::config::resolve(&base, &[layer])?;
     let threads = threads(a.threads)?;
-    let summary = reach::run(
-        &config,
-        &StudyOptions {
-            runs_root: a.runs,
-            out: a.out,
-            threads,
-            quiet: a.quiet,
-        },
-    )?;
+    let summary = reach::run(&config, &RunOptions::new(a.runs, a.out, threads, a.quiet))?;
     match a.format {
         Format::Json => print_json(&summary),
         Format::Text => {

@@ -4,8 +4,9 @@ use crate::{Format, print_json};
 use clap::Args;
 use metarl_algos::Algo;
 use metarl_core::{Error, Result};
-use metarl_lab::runs::train::{self as lab, TrainOptions, TrainSummary};
+use metarl_lab::runs::train::{self as lab, TrainSummary};
 use metarl_records::config::Layer;
+use metarl_records::run::RunOptions;
 use std::path::PathBuf;
 
 /// Arguments of `metarl train`.
@@ -118,12 +119,7 @@ fn layers(a: &TrainArgs) -> Result<Vec<Layer>> {
 
 /// Runs `metarl train`.
 pub fn run(a: TrainArgs) -> Result<()> {
-    let opts = TrainOptions {
-        runs_root: a.runs.clone(),
-        out: a.out.clone(),
-        quiet: a.quiet,
-        stop_after: None,
-    };
+    let opts = RunOptions::new(a.runs.clone(), a.out.clone(), 1, a.quiet);
     let summary = match &a.resume {
         Some(dir) => {
             let conflicting = a.algo.is_some()

@@ -4,7 +4,8 @@
 //! mid-cell and resumed writes the files of an uninterrupted one.
 
 use metarl_core::{ActionRef, Env, Result, Task, derive_seed};
-use metarl_lab::studies::morphology::{self, MorphologyConfig, StudyOptions, TaskSplit};
+use metarl_lab::studies::morphology::{self, MorphologyConfig, MorphologyOptions, TaskSplit};
+use metarl_records::run::RunOptions;
 use std::path::{Path, PathBuf};
 
 fn tmp(tag: &str) -> PathBuf {
@@ -13,8 +14,13 @@ fn tmp(tag: &str) -> PathBuf {
     d
 }
 
-fn opts(dir: &Path, threads: usize) -> StudyOptions {
-    StudyOptions::new(dir.to_path_buf(), Some(dir.to_path_buf()), threads, true)
+fn opts(dir: &Path, threads: usize) -> MorphologyOptions {
+    MorphologyOptions::new(RunOptions::new(
+        dir.to_path_buf(),
+        Some(dir.to_path_buf()),
+        threads,
+        true,
+    ))
 }
 
 fn nav(task: &Task) -> Result<Box<dyn Env>> {
@@ -148,7 +154,7 @@ fn a_cell_killed_before_its_first_checkpoint_shows_as_started_and_starts_over() 
     // The first checkpoint comes at 384 steps: stop both cells well before it.
     let cut = tmp("first-cut");
     let mut o = opts(&cut, 1);
-    o.stop_after = Some(100);
+    o.run.stop_after = Some(100);
     morphology::run_with(&c, &split, &nav, &o).unwrap_err();
     assert!(!cut.join("cells/mql-seed1.safetensors").exists());
     let st = morphology::status(&cut).unwrap();
@@ -162,7 +168,7 @@ fn a_cell_killed_before_its_first_checkpoint_shows_as_started_and_starts_over() 
         );
     }
     o.resume = true;
-    o.stop_after = None;
+    o.run.stop_after = None;
     morphology::run_with(&c, &split, &nav, &o).unwrap();
     assert_same_study(&full, &cut);
     assert!(
@@ -184,7 +190,7 @@ fn a_study_killed_mid_cell_resumes_to_the_same_files() {
     // Cells checkpoint at 384 and 768 steps: stop (as if killed) between checkpoints, twice.
     let cut = tmp("cut");
     let mut o = opts(&cut, 2);
-    o.stop_after = Some(500);
+    o.run.stop_after = Some(500);
     let e = morphology::run_with(&c, &split, &nav, &o).unwrap_err();
     assert!(e.to_string().contains("--resume"), "{e}");
     assert!(cut.join("cells/mql-seed1.safetensors").is_file());
@@ -255,7 +261,7 @@ fn a_study_killed_mid_cell_resumes_to_the_same_files() {
     let e = morphology::run_with(&c, &split, &nav, &opts(&cut, 1)).unwrap_err();
     assert!(e.to_string().contains("--resume"), "{e}");
     o.resume = true;
-    o.stop_after = Some(900);
+    o.run.stop_after = Some(900);
     morphology::run_with(&c, &split, &nav, &o).unwrap_err();
     // A resumed study keeps its config.
     let mut other = c.clone();
@@ -263,8 +269,8 @@ fn a_study_killed_mid_cell_resumes_to_the_same_files() {
     let e = morphology::run_with(&other, &split, &nav, &o).unwrap_err();
     assert!(e.to_string().contains("another configuration"), "{e}");
     // The rest on another thread count.
-    o.stop_after = None;
-    o.threads = 1;
+    o.run.stop_after = None;
+    o.run.threads = 1;
     let summary = morphology::run_with(&c, &split, &nav, &o).unwrap();
     assert_same_study(&full, &cut);
     // Finished, every cell reports its curves' last evaluation.
@@ -428,7 +434,7 @@ fn tensorboard_runs_follow_the_curves_through_kills_and_resumes() {
     let cut = tmp("tb-cut");
     let mut o = opts(&cut, 2);
     o.checkpoint_every = 2;
-    o.stop_after = Some(900);
+    o.run.stop_after = Some(900);
     morphology::run_with(&c, &split, &nav, &o).unwrap_err();
     for run in runs {
         let steps: Vec<i64> = board(&cut, run)
@@ -443,7 +449,7 @@ fn tensorboard_runs_follow_the_curves_through_kills_and_resumes() {
         );
     }
     o.resume = true;
-    o.stop_after = None;
+    o.run.stop_after = None;
     morphology::run_with(&c, &split, &nav, &o).unwrap();
     for run in runs {
         assert_eq!(

@@ -15,7 +15,7 @@ use metarl_lab::runs::{gridworld, meta_train, train as lab_train};
 use metarl_lab::studies::{grasp, morphology, reach};
 use metarl_meta::Executor;
 use metarl_records::config::Layer;
-use metarl_records::run::RunDir;
+use metarl_records::run::{RunDir, RunOptions};
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict};
@@ -123,34 +123,25 @@ fn json<T: Serialize>(v: &T) -> Result<String> {
     serde_json::to_string(v).map_err(|e| Error::Other(format!("summary JSON: {e}")))
 }
 
-/// Where and how loudly a run writes.
-struct Where {
-    runs: PathBuf,
-    out: Option<PathBuf>,
-    quiet: bool,
-    /// Stop (as if interrupted) after this many iterations; for tests of resume.
-    stop_after: Option<u64>,
+/// `at` with `threads` workers (each study decides its own thread count).
+fn with_threads(at: &RunOptions, threads: usize) -> RunOptions {
+    RunOptions {
+        threads,
+        ..at.clone()
+    }
 }
 
 /// Runs the config; returns (kind, summary JSON, run folder).
 fn dispatch(
     mut layers: Vec<Layer>,
-    at: &Where,
+    at: &RunOptions,
     exec: Option<&dyn Executor>,
 ) -> Result<(String, String, PathBuf)> {
     let study = take_study(&mut layers)?;
     match study.as_deref() {
         None => {
             let cfg = lab_train::resolve_config(&layers)?;
-            let s = lab_train::train(
-                &cfg,
-                &lab_train::TrainOptions {
-                    runs_root: at.runs.clone(),
-                    out: at.out.clone(),
-                    quiet: at.quiet,
-                    stop_after: at.stop_after,
-                },
-            )?;
+            let s = lab_train::train(&cfg, &with_threads(at, 1))?;
             Ok(("train".into(), json(&s)?, s.run_dir))
         }
         Some("gridworld") => {
@@ -158,11 +149,9 @@ fn dispatch(
             let s = gridworld::learn(
                 &r,
                 &gridworld::LearnOptions {
-                    runs_root: at.runs.clone(),
-                    out: at.out.clone(),
+                    run: with_threads(at, 1),
                     gif: None,
                     png: None,
-                    quiet: at.quiet,
                 },
             )?;
             let dir = PathBuf::from(&s.run_dir);
@@ -208,15 +197,7 @@ fn dispatch(
             }
             let threads = threads
                 .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-            let s = reach::run(
-                &cfg,
-                &reach::StudyOptions {
-                    runs_root: at.runs.clone(),
-                    out: at.out.clone(),
-                    threads,
-                    quiet: at.quiet,
-                },
-            )?;
+            let s = reach::run(&cfg, &with_threads(at, threads))?;
             Ok(("reach-ppo".into(), json(&s)?, s.run_dir))
         }
         Some("grasp-reach") => {
@@ -226,15 +207,7 @@ fn dispatch(
             let threads = take_threads(&mut layers)?;
             let cfg =
                 metarl_records::config::resolve(&grasp::GraspConfig::preset(&preset)?, &layers)?;
-            let s = grasp::run(
-                &cfg,
-                &grasp::StudyOptions {
-                    runs_root: at.runs.clone(),
-                    out: at.out.clone(),
-                    threads,
-                    quiet: at.quiet,
-                },
-            )?;
+            let s = grasp::run(&cfg, &with_threads(at, threads))?;
             Ok(("grasp-reach".into(), json(&s)?, s.run_dir.clone()))
         }
         Some("morphology") => {
@@ -242,22 +215,14 @@ fn dispatch(
             // `threads` how it runs; every other key is a morphology config key.
             let threads = take_threads(&mut layers)?;
             let cfg = morphology::resolve_config(&layers, None, None, None)?;
-            let opts = morphology::StudyOptions {
-                stop_after: at.stop_after,
-                ..morphology::StudyOptions::new(at.runs.clone(), at.out.clone(), threads, at.quiet)
-            };
+            let opts = morphology::MorphologyOptions::new(with_threads(at, threads));
             let s = morphology::run(&cfg, &opts)?;
             Ok(("morphology".into(), json(&s)?, s.run_dir.clone()))
         }
         Some("meta-train") => {
             let base = meta_train::preset_of(&layers)?;
             let cfg = meta_train::resolve_config(&base, &layers)?;
-            let opts = meta_train::MetaTrainOptions {
-                runs_root: at.runs.clone(),
-                out: at.out.clone(),
-                quiet: at.quiet,
-                stop_after: at.stop_after,
-            };
+            let opts = with_threads(at, 1);
             let s = match (cfg.executor.as_str(), exec) {
                 (_, Some(e)) => meta_train::run(&cfg, e, &opts)?,
                 ("local", None) => meta_train::run(&cfg, &cfg.local_executor()?, &opts)?,
@@ -301,11 +266,9 @@ pub fn train(
     stop_after: Option<u64>,
 ) -> PyResult<(String, String, PathBuf)> {
     let layers = layers(config, set)?;
-    let at = Where {
-        runs,
-        out,
-        quiet,
+    let at = RunOptions {
         stop_after,
+        ..RunOptions::new(runs, out, 1, quiet)
     };
     let exec = executor.map(|run| PyExecutor {
         run,
@@ -364,11 +327,10 @@ pub fn resume_meta(
             executor_kind.as_deref(),
             ray_address.as_deref(),
         )?;
-        let opts = meta_train::MetaTrainOptions {
-            runs_root: PathBuf::from("runs"),
-            out: None,
+        let opts = RunOptions {
             quiet,
             stop_after,
+            ..RunOptions::default()
         };
         let s = match (cfg.executor.as_str(), exec.as_ref()) {
             (_, Some(e)) => meta_train::resume(&run_dir, &cfg, e, &opts)?,
@@ -639,20 +601,20 @@ pub fn resume(
                 let threads = threads
                     .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
                 let root = dir.parent().unwrap_or(dir).to_path_buf();
-                let opts = morphology::StudyOptions {
+                let opts = morphology::MorphologyOptions {
                     resume: true,
-                    stop_after,
-                    ..morphology::StudyOptions::new(root, Some(dir.to_path_buf()), threads, quiet)
+                    ..morphology::MorphologyOptions::new(RunOptions {
+                        stop_after,
+                        ..RunOptions::new(root, Some(dir.to_path_buf()), threads, quiet)
+                    })
                 };
                 let s = morphology::run(&cfg, &opts)?;
                 Ok(("morphology".into(), json(&s)?, s.run_dir.clone()))
             }
             "train" => {
-                let opts = lab_train::TrainOptions {
-                    runs_root: dir.parent().unwrap_or(dir).to_path_buf(),
-                    out: None,
-                    quiet,
+                let opts = RunOptions {
                     stop_after,
+                    ..RunOptions::new(dir.parent().unwrap_or(dir).to_path_buf(), None, 1, quiet)
                 };
                 let s = lab_train::resume(dir, threads, &opts)?;
                 Ok(("train".into(), json(&s)?, s.run_dir))

@@ -6,6 +6,52 @@ use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::time::{SystemTime, UNIX_EPOCH};
 
+/// How a run is driven, for every kind of run and study: where its folder goes, how much it
+/// prints, how many threads it uses. Nothing here changes a result (seeds belong to the
+/// config), so none of it is written to `config.toml`.
+#[derive(Clone, Debug)]
+pub struct RunOptions {
+    /// Root of run folders (`runs/`); a new run goes to `<root>/<kind>/<stamp>/`.
+    pub runs_root: PathBuf,
+    /// The run folder itself, instead of a stamped one under `runs_root`.
+    pub out: Option<PathBuf>,
+    /// No progress bars or messages.
+    pub quiet: bool,
+    /// Worker threads of a study (results do not depend on it). A learner run
+    /// (`metarl train`) keeps its environment threads in its config instead, where a resume
+    /// may change them.
+    pub threads: usize,
+    /// Stop as if interrupted after this much progress (a run's iterations, a morphology
+    /// cell's env steps); for tests of resuming.
+    pub stop_after: Option<u64>,
+}
+
+impl Default for RunOptions {
+    fn default() -> Self {
+        RunOptions {
+            runs_root: PathBuf::from("runs"),
+            out: None,
+            quiet: false,
+            threads: 1,
+            stop_after: None,
+        }
+    }
+}
+
+impl RunOptions {
+    /// Options for a run in `out` (or a stamped folder under `runs_root`) on `threads`
+    /// workers.
+    pub fn new(runs_root: PathBuf, out: Option<PathBuf>, threads: usize, quiet: bool) -> Self {
+        RunOptions {
+            runs_root,
+            out,
+            quiet,
+            threads,
+            stop_after: None,
+        }
+    }
+}
+
 /// Subfolder of a study's run folder with its TensorBoard runs, one per method and seed
 /// (`tb/<method>-seed<seed>`), so `tensorboard --logdir DIR/tb` overlays them.
 pub const BOARD: &str = "tb";

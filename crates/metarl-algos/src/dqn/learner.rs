@@ -3,7 +3,8 @@
 
 use super::Dqn;
 use crate::eval::EvalStats;
-use crate::learner::{Algo, FinishedEpisode, Iteration, Learner, episode_means, mean_of};
+use crate::learner::{Algo, Iteration, Learner, episode_means, mean_of};
+use crate::offpolicy::collect_steps;
 use metarl_core::vec_env::ActionBatch;
 use metarl_core::vec_env::VecEnv;
 use metarl_core::{Env, Result};
@@ -35,20 +36,12 @@ impl Learner for Dqn {
 
     fn iterate(&mut self, vec: &mut VecEnv, steps: u64) -> Result<Iteration> {
         let env = vec.envs_mut()[0].as_mut();
-        let (mut episodes, mut updates) = (Vec::new(), Vec::new());
         let mut epsilon = f64::NAN;
-        for _ in 0..steps {
+        let (episodes, updates) = collect_steps(steps, || {
             let out = self.step(env)?;
             epsilon = out.epsilon;
-            if let Some(e) = out.episode {
-                episodes.push(FinishedEpisode {
-                    episode_return: e.ret,
-                    length: e.length,
-                    success: e.success,
-                });
-            }
-            updates.extend(out.update);
-        }
+            Ok((out.episode, out.update))
+        })?;
         let mut values = episode_means(&episodes);
         values.extend([
             epsilon,

@@ -18,7 +18,7 @@ use metarl_envs::gridworld::{
 use metarl_records::config::{Layer, parse_value, resolve};
 use metarl_records::metrics::MetricsLogger;
 use metarl_records::progress;
-use metarl_records::run::RunDir;
+use metarl_records::run::{RunDir, RunOptions};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -216,16 +216,13 @@ pub fn solve_text(world: &Gridworld, sol: &Solution) -> String {
 /// Where `learn` writes and how loudly.
 #[derive(Clone, Debug, Default)]
 pub struct LearnOptions {
-    /// Root of run folders (`runs`).
-    pub runs_root: PathBuf,
-    /// Exact run folder instead of `runs/<study>/<stamp>`.
-    pub out: Option<PathBuf>,
+    /// Folder and quietness (threads and `stop_after` are not used: a gridworld run is one
+    /// thread and short).
+    pub run: RunOptions,
     /// Animated GIF of the Q-table evolving.
     pub gif: Option<PathBuf>,
     /// PNG of the final Q-table.
     pub png: Option<PathBuf>,
-    /// No progress bar.
-    pub quiet: bool,
 }
 
 /// What `gridworld learn` reports (also `summary.json`).
@@ -323,9 +320,9 @@ pub fn learn(resolved: &Resolved, opts: &LearnOptions) -> Result<LearnSummary> {
         cfg.seed,
     )?;
     let run = RunDir::create(
-        &opts.runs_root,
+        &opts.run.runs_root,
         &format!("gridworld-{}", world.name),
-        opts.out.as_deref(),
+        opts.run.out.as_deref(),
     )?;
     run.write_config(cfg)?;
     let columns = [
@@ -363,7 +360,7 @@ pub fn learn(resolved: &Resolved, opts: &LearnOptions) -> Result<LearnSummary> {
     let tail_from = cfg.episodes - (cfg.episodes / 10).max(1);
     let (mut tail_ret, mut tail_success, mut tail_n) = (0.0, 0u64, 0u64);
     let mut first_success = None;
-    let pb = progress::bar(cfg.episodes, "episodes", opts.quiet);
+    let pb = progress::bar(cfg.episodes, "episodes", opts.run.quiet);
     let t0 = Instant::now();
     for e in 0..cfg.episodes {
         let st = learner.run_episode(world, cfg.episodes, |_| {});

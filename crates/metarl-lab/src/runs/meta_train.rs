@@ -28,7 +28,7 @@ use metarl_meta::{
 use metarl_nn::Checkpoint;
 use metarl_records::config::{Layer, resolve};
 use metarl_records::metrics::MetricsLogger;
-use metarl_records::run::RunDir;
+use metarl_records::run::{RunDir, RunOptions};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -314,19 +314,6 @@ pub fn preset_of(layers: &[Layer]) -> Result<MetaTrainConfig> {
     MetaTrainConfig::preset(name.as_deref().unwrap_or("quick"))
 }
 
-/// How a run is driven (not part of its results).
-#[derive(Clone, Debug, Default)]
-pub struct MetaTrainOptions {
-    /// Root of run folders (`runs/`).
-    pub runs_root: PathBuf,
-    /// Explicit run folder.
-    pub out: Option<PathBuf>,
-    /// No progress lines.
-    pub quiet: bool,
-    /// Stop (as if interrupted) after this many iterations in total; for tests of resume.
-    pub stop_after: Option<u64>,
-}
-
 /// One row of `metrics.csv` / `summary.json`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct IterationRow {
@@ -391,7 +378,7 @@ const COLUMNS: [&str; 7] = [
 pub fn run(
     config: &MetaTrainConfig,
     exec: &dyn Executor,
-    opts: &MetaTrainOptions,
+    opts: &RunOptions,
 ) -> Result<MetaTrainSummary> {
     config.validate()?;
     let learner = config.learner()?;
@@ -414,7 +401,7 @@ pub fn resume(
     run_dir: &Path,
     config: &MetaTrainConfig,
     exec: &dyn Executor,
-    opts: &MetaTrainOptions,
+    opts: &RunOptions,
 ) -> Result<MetaTrainSummary> {
     if !run_dir.is_dir() {
         return Err(Error::Usage(format!(
@@ -565,7 +552,7 @@ fn drive(
     wall_before: f64,
     mut metrics: MetricsLogger,
     exec: &dyn Executor,
-    opts: &MetaTrainOptions,
+    opts: &RunOptions,
 ) -> Result<MetaTrainSummary> {
     let start = Instant::now();
     let mut error = None;
@@ -706,10 +693,11 @@ mod tests {
         let _ = std::fs::remove_dir_all(&dir);
         let cfg = MetaTrainConfig::preset("smoke").unwrap();
         let exec = LocalExecutor::new(2).unwrap();
-        let opts = MetaTrainOptions {
+        let opts = RunOptions {
             runs_root: dir.clone(),
             out: Some(dir.clone()),
             quiet: true,
+            threads: 1,
             stop_after: None,
         };
         let s = run(&cfg, &exec, &opts).unwrap();
@@ -719,7 +707,7 @@ mod tests {
         assert_eq!(load_config(&dir).unwrap(), cfg);
         // One thread gives the same bits.
         let dir1 = dir.join("one");
-        let opts1 = MetaTrainOptions {
+        let opts1 = RunOptions {
             out: Some(dir1.clone()),
             ..opts
         };
@@ -739,10 +727,11 @@ mod tests {
                 iterations: 3,
                 ..MetaTrainConfig::preset("smoke").unwrap()
             };
-            let opts = |dir: &Path, stop_after| MetaTrainOptions {
+            let opts = |dir: &Path, stop_after| RunOptions {
                 runs_root: root.clone(),
                 out: Some(dir.to_path_buf()),
                 quiet: true,
+                threads: 1,
                 stop_after,
             };
             let full_dir = root.join(format!("{method}-full"));
@@ -797,10 +786,11 @@ mod tests {
         let exec = LocalExecutor::new(1).unwrap();
         let cfg = MetaTrainConfig::preset("smoke").unwrap();
         let dir = root.join("run");
-        let opts = MetaTrainOptions {
+        let opts = RunOptions {
             runs_root: root.clone(),
             out: Some(dir.clone()),
             quiet: true,
+            threads: 1,
             stop_after: Some(1),
         };
         run(&cfg, &exec, &opts).unwrap();

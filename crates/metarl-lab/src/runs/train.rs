@@ -33,7 +33,7 @@ use metarl_envs::registry;
 use metarl_nn::Checkpoint;
 use metarl_records::config::{Layer, resolve};
 use metarl_records::progress;
-use metarl_records::run::RunDir;
+use metarl_records::run::{RunDir, RunOptions};
 use metarl_records::tensorboard::EventWriter;
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
@@ -367,19 +367,6 @@ fn resolve_no_validate(base: &TrainConfig, layers: &[Layer]) -> Result<TrainConf
     Ok(resolve(&Deferred(base.clone()), layers)?.0)
 }
 
-/// How a run is driven (not part of its results).
-#[derive(Clone, Debug, Default)]
-pub struct TrainOptions {
-    /// Root of run folders (`runs/`).
-    pub runs_root: PathBuf,
-    /// Explicit run folder.
-    pub out: Option<PathBuf>,
-    /// No progress bar.
-    pub quiet: bool,
-    /// Stop (as if interrupted) after this many iterations in total; for tests of resume.
-    pub stop_after: Option<u64>,
-}
-
 /// The final evaluation and training figures of a run (`summary.json`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TrainSummary {
@@ -513,7 +500,7 @@ struct RunState {
 }
 
 /// Starts a new run of `config` in a new run folder.
-pub fn train(config: &TrainConfig, opts: &TrainOptions) -> Result<TrainSummary> {
+pub fn train(config: &TrainConfig, opts: &RunOptions) -> Result<TrainSummary> {
     config.validate()?;
     let make = |_: usize| config.make_env();
     train_with_envs(config, opts, &make)
@@ -523,7 +510,7 @@ pub fn train(config: &TrainConfig, opts: &TrainOptions) -> Result<TrainSummary> 
 /// outside the registry (tests, user code).
 pub fn train_with_envs(
     config: &TrainConfig,
-    opts: &TrainOptions,
+    opts: &RunOptions,
     make: &dyn Fn(usize) -> Result<Box<dyn Env>>,
 ) -> Result<TrainSummary> {
     let study = format!("{}-{}", config.algo, config.env_name().unwrap_or("env"));
@@ -534,7 +521,7 @@ pub fn train_with_envs(
 
 /// Continues the run in `run_dir` from its checkpoint (or from the start if it has none yet).
 /// `threads` may differ from the original run's; nothing else may.
-pub fn resume(run_dir: &Path, threads: Option<usize>, opts: &TrainOptions) -> Result<TrainSummary> {
+pub fn resume(run_dir: &Path, threads: Option<usize>, opts: &RunOptions) -> Result<TrainSummary> {
     let mut config = load_config(run_dir)?;
     if let Some(t) = threads {
         config.threads = t;
@@ -548,7 +535,7 @@ pub fn resume(run_dir: &Path, threads: Option<usize>, opts: &TrainOptions) -> Re
 pub fn resume_with_envs(
     run_dir: &Path,
     config: &TrainConfig,
-    opts: &TrainOptions,
+    opts: &RunOptions,
     make: &dyn Fn(usize) -> Result<Box<dyn Env>>,
 ) -> Result<TrainSummary> {
     let run = RunDir::open(run_dir)?;
@@ -631,7 +618,7 @@ fn run_loop(
     run: &RunDir,
     config: &TrainConfig,
     ck: Option<Checkpoint>,
-    opts: &TrainOptions,
+    opts: &RunOptions,
     make: &dyn Fn(usize) -> Result<Box<dyn Env>>,
 ) -> Result<TrainSummary> {
     let mut vec = build_vec(config, make)?;
@@ -810,7 +797,7 @@ mod tests {
     use super::*;
     use metarl_core::{ActionRef, Space, StepInfo};
 
-    fn small(name: &str, dir: &Path) -> (TrainConfig, TrainOptions) {
+    fn small(name: &str, dir: &Path) -> (TrainConfig, RunOptions) {
         let mut l = Layer::new("test");
         l.set("env.name", name.into()).unwrap();
         for (k, v) in [
@@ -825,10 +812,11 @@ mod tests {
             l.set(k, v.into()).unwrap();
         }
         let cfg = resolve_config(&[l]).unwrap();
-        let opts = TrainOptions {
+        let opts = RunOptions {
             runs_root: dir.to_path_buf(),
             out: Some(dir.to_path_buf()),
             quiet: true,
+            threads: 1,
             stop_after: None,
         };
         (cfg, opts)
@@ -889,7 +877,7 @@ mod tests {
         let resumed = resume(
             &b,
             Some(2),
-            &TrainOptions {
+            &RunOptions {
                 stop_after: None,
                 ..opts_b.clone()
             },
@@ -932,7 +920,7 @@ mod tests {
         std::fs::remove_dir_all(&b).unwrap();
     }
 
-    fn off_policy(algo: &str, env: &str, dir: &Path) -> (TrainConfig, TrainOptions) {
+    fn off_policy(algo: &str, env: &str, dir: &Path) -> (TrainConfig, RunOptions) {
         let mut l = Layer::new("test");
         l.set("algo", algo.into()).unwrap();
         l.set("env.name", env.into()).unwrap();
@@ -953,10 +941,11 @@ mod tests {
         )
         .unwrap();
         let cfg = resolve_config(&[l]).unwrap();
-        let opts = TrainOptions {
+        let opts = RunOptions {
             runs_root: dir.to_path_buf(),
             out: Some(dir.to_path_buf()),
             quiet: true,
+            threads: 1,
             stop_after: None,
         };
         (cfg, opts)

@@ -26,7 +26,7 @@ use metarl_core::{Error, Result};
 use metarl_draw::plot::{LineChart, Series};
 use metarl_envs::reach::kinematics::Vec3;
 use metarl_meta::{EnvSpec, InnerLearner, JobResult, LocalExecutor, PpoInner};
-use metarl_records::run::RunDir;
+use metarl_records::run::{RunDir, RunOptions};
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
 use std::path::PathBuf;
@@ -155,19 +155,6 @@ impl Validate for StudyConfig {
     }
 }
 
-/// How the study is driven (not part of its results).
-#[derive(Clone, Debug)]
-pub struct StudyOptions {
-    /// Root of run folders (`runs/`).
-    pub runs_root: PathBuf,
-    /// Explicit run folder.
-    pub out: Option<PathBuf>,
-    /// Worker threads (results do not depend on it).
-    pub threads: usize,
-    /// No progress bar or messages.
-    pub quiet: bool,
-}
-
 /// `summary.json` of a study run.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct StudySummary {
@@ -212,7 +199,7 @@ pub struct StudySummary {
 }
 
 /// Runs the study into a new run folder.
-pub fn run(config: &StudyConfig, opts: &StudyOptions) -> Result<StudySummary> {
+pub fn run(config: &StudyConfig, opts: &RunOptions) -> Result<StudySummary> {
     config.validate()?;
     let targets = config.targets()?;
     let executor = LocalExecutor::new(opts.threads)?;

@@ -29,7 +29,6 @@ mod fairness;
 mod report;
 mod run;
 
-pub use crate::studies::reach::StudyOptions;
 pub use config::*;
 pub use fairness::*;
 pub use report::*;

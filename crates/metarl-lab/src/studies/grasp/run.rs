@@ -8,13 +8,12 @@ use super::report::{
     GraspSummary, IterationsRow, MethodSummary, TimeRow, claims, mean, plot, report,
 };
 use crate::studies::finetune::{self, Aggregate, SUCCESS_THRESHOLD};
-use crate::studies::reach::StudyOptions;
 use metarl_core::Result;
 use metarl_core::validate::Validate;
 use metarl_meta::{
     Counts, Executor, InnerLearner, Job, JobResult, LocalExecutor, MetaIterationStats, MetaParams,
 };
-use metarl_records::run::RunDir;
+use metarl_records::run::{RunDir, RunOptions};
 use std::fmt::Write as _;
 use std::time::Instant;
 
@@ -69,7 +68,7 @@ pub fn pretrain(
 }
 
 /// Runs the study into a new run folder.
-pub fn run(config: &GraspConfig, opts: &StudyOptions) -> Result<GraspSummary> {
+pub fn run(config: &GraspConfig, opts: &RunOptions) -> Result<GraspSummary> {
     config.validate()?;
     let train = config.train_targets()?;
     let test = config.test_targets()?;

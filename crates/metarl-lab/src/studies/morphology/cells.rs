@@ -2,7 +2,7 @@
 //! curves and its TensorBoard runs, and reading where each cell stands (`--status`).
 
 use super::{
-    CELLS, EvalPoint, JobCurve, MakeEnv, MorphologyConfig, StudyOptions, TaskSplit, families,
+    CELLS, EvalPoint, JobCurve, MakeEnv, MorphologyConfig, MorphologyOptions, TaskSplit, families,
     load_config, mean,
 };
 use metarl_algos::mtppo::MtPpo;
@@ -55,12 +55,12 @@ impl Cells {
     pub(super) fn open(
         run: &RunDir,
         config: &MorphologyConfig,
-        opts: &StudyOptions,
+        opts: &MorphologyOptions,
     ) -> Result<Cells> {
         let cells = Cells {
             dir: run.file(CELLS),
             every: opts.checkpoint_every,
-            stop_after: opts.stop_after,
+            stop_after: opts.run.stop_after,
             config: metarl_records::config::to_toml_string(config)?,
             board: run.file(BOARD),
         };

@@ -21,12 +21,12 @@
 //! `adapt/lambda`, `adapt/propensity_accuracy`).
 //!
 //! **Resuming.** Every (method, seed) cell checkpoints itself into `cells/` of the run folder
-//! after every `checkpoint_every`-th evaluation ([`StudyOptions::checkpoint_every`]):
+//! after every `checkpoint_every`-th evaluation ([`MorphologyOptions::checkpoint_every`]):
 //! `cells/<family>-seed<seed>.safetensors` holds the learner (networks, targets, Adam states,
 //! replay buffers, episodes in progress), its training environments' saved states and the
 //! curve so far, written atomically; a finished cell writes `cells/<family>-seed<seed>.json`
 //! (its curves) and drops its checkpoint. `metarl study morphology --resume DIR` (lab:
-//! [`StudyOptions::resume`]) skips finished cells, continues the others from their last
+//! [`MorphologyOptions::resume`]) skips finished cells, continues the others from their last
 //! checkpoint (work after it is redone, bit for bit) and writes the study's files from all
 //! cells: every file is then the one an uninterrupted run writes, except the wall times.
 //! Streams derive from seeds and counters, so there are no generator states to save.
@@ -46,7 +46,7 @@ use metarl_algos::td3::Td3Config;
 use metarl_core::validate::{self, Validate, at_least, one_of};
 use metarl_core::{Env, Error, Result, Task};
 use metarl_meta::mql::{AdaptConfig, AdaptStats, MqlConfig};
-use metarl_records::run::RunDir;
+use metarl_records::run::{RunDir, RunOptions};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
@@ -347,39 +347,28 @@ fn mql_preset(name: &str, ant: bool) -> Result<MqlConfig> {
     })
 }
 
-/// How the study is driven (not part of its results).
+/// How the study is driven (not part of its results): the options of every run, plus
+/// resuming and how often cells checkpoint.
 #[derive(Clone, Debug)]
-pub struct StudyOptions {
-    /// Root of run folders (`runs/`).
-    pub runs_root: PathBuf,
-    /// Explicit run folder.
-    pub out: Option<PathBuf>,
-    /// Worker threads (results do not depend on it).
-    pub threads: usize,
-    /// No progress messages.
-    pub quiet: bool,
-    /// Continue the study in `out` (which must hold it, with the same config): finished
+pub struct MorphologyOptions {
+    /// Folder, threads, quietness; `stop_after` stops every cell (as if the process were
+    /// killed) once it has taken this many training env steps, writing nothing more, so the
+    /// study fails (for tests of resuming).
+    pub run: RunOptions,
+    /// Continue the study in `run.out` (which must hold it, with the same config): finished
     /// cells are kept, the others continue from their checkpoints.
     pub resume: bool,
     /// Checkpoint every cell after every this many evaluations (at least 1).
     pub checkpoint_every: usize,
-    /// Stop every cell (as if the process were killed) once it has taken this many training
-    /// env steps, writing nothing more; the study then fails. For tests of resuming.
-    pub stop_after: Option<u64>,
 }
 
-impl StudyOptions {
-    /// Options for a new study in `out` (or a stamped folder under `runs_root`), every
-    /// evaluation checkpointed.
-    pub fn new(runs_root: PathBuf, out: Option<PathBuf>, threads: usize, quiet: bool) -> Self {
-        StudyOptions {
-            runs_root,
-            out,
-            threads,
-            quiet,
+impl MorphologyOptions {
+    /// Options for a new study, every evaluation checkpointed.
+    pub fn new(run: RunOptions) -> Self {
+        MorphologyOptions {
+            run,
             resume: false,
             checkpoint_every: 1,
-            stop_after: None,
         }
     }
 }
@@ -554,7 +543,7 @@ fn body_env(config: &MorphologyConfig) -> impl Fn(&Task) -> Result<Box<dyn Env>>
 
 /// Runs the study on the MuJoCo body of `config` into a new run folder.
 #[cfg(feature = "mujoco")]
-pub fn run(config: &MorphologyConfig, opts: &StudyOptions) -> Result<MorphologySummary> {
+pub fn run(config: &MorphologyConfig, opts: &MorphologyOptions) -> Result<MorphologySummary> {
     config.validate()?;
     let split = split_for(config)?;
     let make = body_env(config);
@@ -563,7 +552,7 @@ pub fn run(config: &MorphologyConfig, opts: &StudyOptions) -> Result<MorphologyS
 
 /// Without MuJoCo the study cannot run; says how to build it.
 #[cfg(not(feature = "mujoco"))]
-pub fn run(config: &MorphologyConfig, _opts: &StudyOptions) -> Result<MorphologySummary> {
+pub fn run(config: &MorphologyConfig, _opts: &MorphologyOptions) -> Result<MorphologySummary> {
     config.validate()?;
     Err(needs_mujoco(&config.env))
 }
@@ -583,7 +572,7 @@ pub fn run_with(
     config: &MorphologyConfig,
     split: &TaskSplit,
     make: &MakeEnv<'_>,
-    opts: &StudyOptions,
+    opts: &MorphologyOptions,
 ) -> Result<MorphologySummary> {
     config.validate()?;
     if split.train.is_empty() || split.eval.is_empty() || split.eval.len() != split.eval_ids.len() {
@@ -597,7 +586,7 @@ pub fn run_with(
             "at least one of each, with an id (or none) per evaluation task",
         ));
     }
-    at_least("--threads", opts.threads as u64, 1)?;
+    at_least("--threads", opts.run.threads as u64, 1)?;
     at_least("--checkpoint-every", opts.checkpoint_every as u64, 1)?;
     // Build one environment per task up front, so a bad task fails before any work.
     for t in split.train.iter().chain(&split.eval) {
@@ -609,7 +598,7 @@ pub fn run_with(
         .iter()
         .flat_map(|m| config.seeds.iter().map(move |&s| (m.to_string(), s)))
         .collect();
-    if !opts.quiet {
+    if !opts.run.quiet {
         eprintln!(
             "morphology {} on {} ({} preset): {} methods x {} seeds, {} training env steps each, \
              on {} threads",
@@ -619,7 +608,7 @@ pub fn run_with(
             config.methods.len(),
             config.seeds.len(),
             config.total_steps,
-            opts.threads.min(jobs.len())
+            opts.run.threads.min(jobs.len())
         );
         eprintln!(
             "  live curves: tensorboard --logdir {}; progress: metarl study morphology \
@@ -634,9 +623,9 @@ pub fn run_with(
     let next = AtomicUsize::new(0);
     // A bar over the (method, seed) cells for a person at a terminal; the lines below are
     // printed above it.
-    let bar = metarl_records::progress::bar(jobs.len() as u64, "cells", opts.quiet);
+    let bar = metarl_records::progress::bar(jobs.len() as u64, "cells", opts.run.quiet);
     std::thread::scope(|scope| {
-        for _ in 0..opts.threads.min(jobs.len()) {
+        for _ in 0..opts.run.threads.min(jobs.len()) {
             scope.spawn(|| {
                 loop {
                     let j = next.fetch_add(1, Ordering::SeqCst);
@@ -645,7 +634,7 @@ pub fn run_with(
                     };
                     let r = cells.run(config, split, make, method, *seed);
                     bar.inc(1);
-                    if !opts.quiet {
+                    if !opts.run.quiet {
                         bar.suspend(|| match &r {
                             Ok(cs) => {
                                 for c in cs {
@@ -703,7 +692,7 @@ pub fn run_with(
         curves: agg,
         jobs: curves,
         wall_seconds: wall,
-        threads: opts.threads.min(jobs.len()),
+        threads: opts.run.threads.min(jobs.len()),
         run_dir: run.path.clone(),
     };
     run.write_summary(&summary)?;
@@ -715,9 +704,9 @@ pub fn run_with(
 pub const CELLS: &str = "cells";
 
 /// Opens the run folder: a new one, or (`opts.resume`) the existing one holding this study.
-fn open_run(config: &MorphologyConfig, opts: &StudyOptions) -> Result<RunDir> {
+fn open_run(config: &MorphologyConfig, opts: &MorphologyOptions) -> Result<RunDir> {
     if opts.resume {
-        let dir = opts.out.as_deref().ok_or_else(|| {
+        let dir = opts.run.out.as_deref().ok_or_else(|| {
             Error::Usage("resuming a study needs its run folder (--resume DIR)".into())
         })?;
         let saved = load_config(dir)?;
@@ -730,7 +719,7 @@ fn open_run(config: &MorphologyConfig, opts: &StudyOptions) -> Result<RunDir> {
         }
         return RunDir::open(dir);
     }
-    if let Some(dir) = opts.out.as_deref()
+    if let Some(dir) = opts.run.out.as_deref()
         && dir.join("config.toml").exists()
     {
         return Err(Error::Usage(format!(
@@ -740,7 +729,7 @@ fn open_run(config: &MorphologyConfig, opts: &StudyOptions) -> Result<RunDir> {
             dir.display()
         )));
     }
-    let run = RunDir::create(&opts.runs_root, "morphology", opts.out.as_deref())?;
+    let run = RunDir::create(&opts.run.runs_root, "morphology", opts.run.out.as_deref())?;
     run.write_config(config)?;
     Ok(run)
 }
