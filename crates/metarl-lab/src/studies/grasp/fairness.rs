@@ -68,7 +68,50 @@ pub fn check_plan(
         return Err(violated(RULE_GOALS, "no methods to compare".into()));
     };
     let expected_jobs = reference.len() * test.len();
-    // Same goals.
+    check_goals(plans, expected_jobs, reference.len(), test, train)?;
+    check_initial_params(plans, reference, test.len())?;
+    check_ppo(plans, first, finetune_inner)?;
+    Ok(vec![
+        FairnessRule {
+            rule: RULE_GOALS.into(),
+            checked: format!(
+                "every method fine-tunes on the {} test targets in the same order ({} jobs \
+                 each), every meta-learner meta-trains on the same {} train targets, no test \
+                 target is a train target",
+                test.len(),
+                expected_jobs,
+                train.len()
+            ),
+            holds: true,
+        },
+        FairnessRule {
+            rule: RULE_INIT.into(),
+            checked: "per seed, every meta-learner's theta before meta-training and the random \
+                      baseline's fine-tuning start have the fingerprint of the seed's random \
+                      initialisation"
+                .into(),
+            holds: true,
+        },
+        FairnessRule {
+            rule: RULE_PPO.into(),
+            checked: "every fine-tuning job has the same PPO config, budget and seed as the \
+                      other methods' job for that (seed, target); meta-training's inner PPO is \
+                      the fine-tuning PPO but for the learning rate"
+                .into(),
+            holds: true,
+        },
+    ])
+}
+
+/// Same goals: every method's jobs fine-tune on the test targets in order, every meta-learner
+/// meta-trains on the train targets, and no test target is a train target.
+fn check_goals(
+    plans: &[MethodPlan],
+    expected_jobs: usize,
+    seeds: usize,
+    test: &[Vec3],
+    train: &[Vec3],
+) -> Result<()> {
     let goals: Vec<Task> = task_list(test);
     for p in plans {
         if p.jobs.len() != expected_jobs {
@@ -79,7 +122,7 @@ pub fn check_plan(
                     p.method.name(),
                     p.jobs.len(),
                     expected_jobs,
-                    reference.len(),
+                    seeds,
                     test.len()
                 ),
             ));
@@ -120,7 +163,16 @@ pub fn check_plan(
             ));
         }
     }
-    // Same initial parameters.
+    Ok(())
+}
+
+/// Same initial parameters: per seed, every method starts from the seed's random theta (the
+/// baseline fine-tunes that theta itself).
+fn check_initial_params(
+    plans: &[MethodPlan],
+    reference: &[MetaParams],
+    targets: usize,
+) -> Result<()> {
     for p in plans {
         if p.start_fingerprints.len() != reference.len() {
             return Err(violated(
@@ -148,7 +200,7 @@ pub fn check_plan(
         if p.meta_tasks.is_none() {
             // The baseline fine-tunes the random theta itself.
             for (j, job) in p.jobs.iter().enumerate() {
-                let r = &reference[j / test.len()];
+                let r = &reference[j / targets];
                 if job.params.fingerprint() != r.fingerprint() {
                     return Err(violated(
                         RULE_INIT,
@@ -161,7 +213,12 @@ pub fn check_plan(
             }
         }
     }
-    // Same PPO hyper-parameters, budget and seeds.
+    Ok(())
+}
+
+/// Same PPO hyper-parameters, budget and seeds for every (seed, target) job as `first`'s,
+/// and meta-training's inner PPO is the fine-tuning PPO but for its learning rate.
+fn check_ppo(plans: &[MethodPlan], first: &MethodPlan, finetune_inner: &PpoInner) -> Result<()> {
     let cfg = InnerConfig::Ppo(finetune_inner.clone());
     for p in plans {
         for (j, (job, reference_job)) in p.jobs.iter().zip(&first.jobs).enumerate() {
@@ -207,36 +264,7 @@ pub fn check_plan(
             }
         }
     }
-    Ok(vec![
-        FairnessRule {
-            rule: RULE_GOALS.into(),
-            checked: format!(
-                "every method fine-tunes on the {} test targets in the same order ({} jobs \
-                 each), every meta-learner meta-trains on the same {} train targets, no test \
-                 target is a train target",
-                test.len(),
-                expected_jobs,
-                train.len()
-            ),
-            holds: true,
-        },
-        FairnessRule {
-            rule: RULE_INIT.into(),
-            checked: "per seed, every meta-learner's theta before meta-training and the random \
-                      baseline's fine-tuning start have the fingerprint of the seed's random \
-                      initialisation"
-                .into(),
-            holds: true,
-        },
-        FairnessRule {
-            rule: RULE_PPO.into(),
-            checked: "every fine-tuning job has the same PPO config, budget and seed as the \
-                      other methods' job for that (seed, target); meta-training's inner PPO is \
-                      the fine-tuning PPO but for the learning rate"
-                .into(),
-            holds: true,
-        },
-    ])
+    Ok(())
 }
 
 /// Checks, after fine-tuning, that it cost every method the same env steps and gradient steps.

@@ -286,8 +286,20 @@ pub fn claims(s: &GraspSummary) -> Vec<Claim> {
     out
 }
 
+/// `report.md`: the settings, the tables beside the report's, the fairness record and the
+/// verdicts.
 pub(super) fn report(config: &GraspConfig, s: &GraspSummary) -> String {
     let mut r = String::new();
+    report_settings(&mut r, config, s);
+    report_iterations(&mut r, s);
+    report_times(&mut r, s);
+    report_work(&mut r, s);
+    report_claims(&mut r, s);
+    r
+}
+
+/// The title, what ran and with which settings, and the figure.
+fn report_settings(r: &mut String, config: &GraspConfig, s: &GraspSummary) {
     let p = &config.pretrain;
     let _ = writeln!(r, "# grasp-reach ({} preset)\n", s.preset);
     let _ = writeln!(
@@ -339,7 +351,10 @@ pub(super) fn report(config: &GraspConfig, s: &GraspSummary) -> String {
     );
     let _ = writeln!(r, "Success rate: {}.\n", s.success_measure);
     let _ = writeln!(r, "![success vs iteration](success_vs_iteration.png)\n");
+}
 
+/// Iterations to 80 % success beside the report's Figure 2.
+fn report_iterations(r: &mut String, s: &GraspSummary) {
     let _ = writeln!(r, "## Iterations to 80 % success\n");
     let _ = writeln!(
         r,
@@ -366,6 +381,10 @@ pub(super) fn report(config: &GraspConfig, s: &GraspSummary) -> String {
         );
     }
     let _ = writeln!(r);
+}
+
+/// Pre-training time beside the report's Table 2.
+fn report_times(r: &mut String, s: &GraspSummary) {
     let _ = writeln!(r, "## Pre-training time (the report's Table 2)\n");
     let _ = writeln!(
         r,
@@ -388,6 +407,10 @@ pub(super) fn report(config: &GraspConfig, s: &GraspSummary) -> String {
          workers.\n",
         s.threads
     );
+}
+
+/// Work per method and the fairness rules checked.
+fn report_work(r: &mut String, s: &GraspSummary) {
     let _ = writeln!(r, "## Work per method (fairness: counted, not assumed)\n");
     let _ = writeln!(
         r,
@@ -424,6 +447,10 @@ pub(super) fn report(config: &GraspConfig, s: &GraspSummary) -> String {
             .collect::<Vec<_>>()
             .join(", ")
     );
+}
+
+/// The report's claims beside ours, and what the run cost.
+fn report_claims(r: &mut String, s: &GraspSummary) {
     let _ = writeln!(r, "## Where we agree and disagree with the report\n");
     let _ = writeln!(
         r,
@@ -464,7 +491,6 @@ pub(super) fn report(config: &GraspConfig, s: &GraspSummary) -> String {
          `metrics.csv`, the aggregated curves in `curve.csv`.",
         s.wall_seconds, s.pretrain_seconds, s.finetune_seconds, s.threads
     );
-    r
 }
 
 /// Mean of `v` (0 for an empty list).

@@ -10,6 +10,7 @@ use super::report::{
 use crate::studies::finetune::{self, Aggregate, SUCCESS_THRESHOLD};
 use metarl_core::Result;
 use metarl_core::validate::Validate;
+use metarl_envs::reach::kinematics::Vec3;
 use metarl_meta::{
     Counts, Executor, InnerLearner, Job, JobResult, LocalExecutor, MetaIterationStats, MetaParams,
 };
@@ -67,7 +68,8 @@ pub fn pretrain(
     })
 }
 
-/// Runs the study into a new run folder.
+/// Runs the study into a new run folder: pre-training, the fine-tuning plan checked for
+/// fairness, fine-tuning, then the summary and the run folder's files.
 pub fn run(config: &GraspConfig, opts: &RunOptions) -> Result<GraspSummary> {
     config.validate()?;
     let train = config.train_targets()?;
@@ -96,66 +98,11 @@ pub fn run(config: &GraspConfig, opts: &RunOptions) -> Result<GraspSummary> {
         seeds.len(),
         executor.threads()
     ));
-
-    // Pre-training: method by method, so each method's wall time is its own.
-    let mut pre: Vec<Vec<Pretrained>> = Vec::new();
-    let pre_total = (Method::META.len() * seeds.len()) as u64 * config.pretrain.iterations;
-    let bar = metarl_records::progress::bar(pre_total, "meta-iters", opts.quiet);
-    for m in Method::META {
-        let mut per_seed = Vec::new();
-        for &seed in seeds {
-            let p = pretrain(config, m, seed, &executor, &mut |_| bar.inc(1))?;
-            bar.suspend(|| {
-                say(format!(
-                    "  {:<10} seed {:<6} {:>6.1} s, {} env steps",
-                    m.name(),
-                    seed,
-                    p.wall_seconds,
-                    p.counts.env_steps
-                ))
-            });
-            per_seed.push(p);
-        }
-        pre.push(per_seed);
-    }
-    bar.finish_and_clear();
+    let pre = pretrain_all(config, &executor, opts.quiet, &say)?;
     let pretrain_seconds = started.elapsed().as_secs_f64();
 
-    // The fine-tuning plan, checked for fairness before it runs.
-    let mut plans = Vec::new();
-    for m in Method::ALL {
-        let (thetas, starts, meta_tasks, meta_inner): (Vec<&MetaParams>, Vec<u64>, _, _) =
-            match Method::META.iter().position(|x| *x == m) {
-                Some(i) => (
-                    pre[i].iter().map(|p| &p.theta).collect(),
-                    pre[i].iter().map(|p| p.start_fingerprint).collect(),
-                    Some(task_list(&train)),
-                    Some(config.meta_inner()),
-                ),
-                None => (
-                    randoms.iter().collect(),
-                    randoms.iter().map(MetaParams::fingerprint).collect(),
-                    None,
-                    None,
-                ),
-            };
-        plans.push(MethodPlan {
-            method: m,
-            start_fingerprints: starts,
-            meta_tasks,
-            meta_inner,
-            jobs: finetune::jobs(
-                &ft_inner,
-                &thetas,
-                seeds,
-                &test,
-                config.finetune.iterations,
-                config.finetune.eval_episodes,
-            ),
-        });
-    }
+    let plans = finetune_plans(config, &pre, &randoms, &train, &test);
     let mut rules = check_plan(&plans, &randoms, &test, &train, &ft_inner)?;
-    let per_method = seeds.len() * test.len();
     say(format!(
         "fine-tuning {} methods x {} targets x {} seeds, {} PPO iterations of {} samples",
         plans.len(),
@@ -174,7 +121,7 @@ pub fn run(config: &GraspConfig, opts: &RunOptions) -> Result<GraspSummary> {
         opts.quiet,
     )?;
     let finetune_seconds = ft_started.elapsed().as_secs_f64();
-    let by_method: Vec<&[JobResult]> = results.chunks(per_method).collect();
+    let by_method: Vec<&[JobResult]> = results.chunks(seeds.len() * test.len()).collect();
     let ft_counts: Vec<(Method, Counts)> = Method::ALL
         .iter()
         .zip(&by_method)
@@ -191,67 +138,7 @@ pub fn run(config: &GraspConfig, opts: &RunOptions) -> Result<GraspSummary> {
         .enumerate()
         .map(|(i, &m)| {
             let p = pre.get(i).filter(|_| m != Method::Random);
-            let mut pc = Counts::default();
-            let mut pc_seed = Vec::new();
-            let mut secs = Vec::new();
-            if let Some(p) = p {
-                for x in p {
-                    pc.add(&x.counts);
-                    pc_seed.push(x.counts);
-                    secs.push(x.wall_seconds);
-                }
-            }
-            let fc = ft_counts[i].1;
-            let a = &aggs[i];
-            MethodSummary {
-                method: m.name().into(),
-                label: m.label().into(),
-                pretrain_seconds_per_seed: secs,
-                pretrain_counts: pc,
-                pretrain_counts_per_seed: pc_seed,
-                finetune_counts: fc,
-                total_env_steps: pc.env_steps + fc.env_steps,
-                total_gradient_steps: pc.inner_gradient_steps
-                    + pc.outer_steps
-                    + fc.inner_gradient_steps,
-                success_at_0: a.at(0),
-                success_at_1: a.at(1),
-                iterations_to_80: a.iterations_to_80(),
-                iterations_to_80_per_seed: a.iterations_to_80_per_seed(),
-                final_success: a.mean.last().copied().unwrap_or(f64::NAN),
-                final_success_seed_range: a.final_seed_range(),
-                theta_fingerprints: plans[i]
-                    .jobs
-                    .chunks(test.len())
-                    .map(|c| format!("{:016x}", c[0].params.fingerprint()))
-                    .collect(),
-                report: m.report(),
-            }
-        })
-        .collect();
-    let pretrain_time_table = methods
-        .iter()
-        .zip(Method::ALL)
-        .filter_map(|(s, m)| {
-            let minutes = m.report().pretrain_minutes?;
-            let secs = mean(&s.pretrain_seconds_per_seed);
-            Some(TimeRow {
-                method: s.method.clone(),
-                seconds: secs,
-                report_minutes: minutes,
-                times_faster: minutes * 60.0 / secs,
-            })
-        })
-        .collect();
-    let iterations_to_80_table = methods
-        .iter()
-        .map(|s| IterationsRow {
-            method: s.method.clone(),
-            iterations_to_80: s.iterations_to_80,
-            per_seed: s.iterations_to_80_per_seed.clone(),
-            report: s.report.iterations_to_80,
-            success_at_1: s.success_at_1,
-            report_success_at_1: s.report.success_at_1,
+            method_summary(m, p, ft_counts[i].1, &aggs[i], &plans[i], test.len())
         })
         .collect();
     let mut summary = GraspSummary {
@@ -273,9 +160,9 @@ pub fn run(config: &GraspConfig, opts: &RunOptions) -> Result<GraspSummary> {
             test.len(),
             seeds.len()
         ),
+        pretrain_time_table: time_table(&methods),
+        iterations_to_80_table: iterations_table(&methods),
         methods,
-        pretrain_time_table,
-        iterations_to_80_table,
         claims: Vec::new(),
         fairness: Fairness {
             rules,
@@ -291,22 +178,190 @@ pub fn run(config: &GraspConfig, opts: &RunOptions) -> Result<GraspSummary> {
         run_dir: run.path.clone(),
     };
     summary.claims = claims(&summary);
+    write_files(&run, config, &test, &pre, &by_method, &aggs, &summary)?;
+    Ok(summary)
+}
 
-    write_pretrain_csv(&run, &pre)?;
+/// Pre-trains every meta-learner for every seed, method by method, so each method's wall time
+/// is its own.
+fn pretrain_all(
+    config: &GraspConfig,
+    executor: &LocalExecutor,
+    quiet: bool,
+    say: &dyn Fn(String),
+) -> Result<Vec<Vec<Pretrained>>> {
+    let seeds = &config.seeds;
+    let mut pre: Vec<Vec<Pretrained>> = Vec::new();
+    let pre_total = (Method::META.len() * seeds.len()) as u64 * config.pretrain.iterations;
+    let bar = metarl_records::progress::bar(pre_total, "meta-iters", quiet);
+    for m in Method::META {
+        let mut per_seed = Vec::new();
+        for &seed in seeds {
+            let p = pretrain(config, m, seed, executor, &mut |_| bar.inc(1))?;
+            bar.suspend(|| {
+                say(format!(
+                    "  {:<10} seed {:<6} {:>6.1} s, {} env steps",
+                    m.name(),
+                    seed,
+                    p.wall_seconds,
+                    p.counts.env_steps
+                ))
+            });
+            per_seed.push(p);
+        }
+        pre.push(per_seed);
+    }
+    bar.finish_and_clear();
+    Ok(pre)
+}
+
+/// The fine-tuning plan of every method (the meta-learners' initialisations, then the random
+/// one), for [`check_plan`] to check before it runs.
+fn finetune_plans(
+    config: &GraspConfig,
+    pre: &[Vec<Pretrained>],
+    randoms: &[MetaParams],
+    train: &[Vec3],
+    test: &[Vec3],
+) -> Vec<MethodPlan> {
+    let ft_inner = config.finetune_inner();
+    Method::ALL
+        .into_iter()
+        .map(|m| {
+            let (thetas, starts, meta_tasks, meta_inner): (Vec<&MetaParams>, Vec<u64>, _, _) =
+                match Method::META.iter().position(|x| *x == m) {
+                    Some(i) => (
+                        pre[i].iter().map(|p| &p.theta).collect(),
+                        pre[i].iter().map(|p| p.start_fingerprint).collect(),
+                        Some(task_list(train)),
+                        Some(config.meta_inner()),
+                    ),
+                    None => (
+                        randoms.iter().collect(),
+                        randoms.iter().map(MetaParams::fingerprint).collect(),
+                        None,
+                        None,
+                    ),
+                };
+            MethodPlan {
+                method: m,
+                start_fingerprints: starts,
+                meta_tasks,
+                meta_inner,
+                jobs: finetune::jobs(
+                    &ft_inner,
+                    &thetas,
+                    &config.seeds,
+                    test,
+                    config.finetune.iterations,
+                    config.finetune.eval_episodes,
+                ),
+            }
+        })
+        .collect()
+}
+
+/// One method's record in `summary.json`: its pre-training (`pre`, none for the random
+/// initialisation) and fine-tuning work and curve.
+fn method_summary(
+    m: Method,
+    pre: Option<&Vec<Pretrained>>,
+    fc: Counts,
+    a: &Aggregate,
+    plan: &MethodPlan,
+    test_targets: usize,
+) -> MethodSummary {
+    let mut pc = Counts::default();
+    let mut pc_seed = Vec::new();
+    let mut secs = Vec::new();
+    for x in pre.into_iter().flatten() {
+        pc.add(&x.counts);
+        pc_seed.push(x.counts);
+        secs.push(x.wall_seconds);
+    }
+    MethodSummary {
+        method: m.name().into(),
+        label: m.label().into(),
+        pretrain_seconds_per_seed: secs,
+        pretrain_counts: pc,
+        pretrain_counts_per_seed: pc_seed,
+        finetune_counts: fc,
+        total_env_steps: pc.env_steps + fc.env_steps,
+        total_gradient_steps: pc.inner_gradient_steps + pc.outer_steps + fc.inner_gradient_steps,
+        success_at_0: a.at(0),
+        success_at_1: a.at(1),
+        iterations_to_80: a.iterations_to_80(),
+        iterations_to_80_per_seed: a.iterations_to_80_per_seed(),
+        final_success: a.mean.last().copied().unwrap_or(f64::NAN),
+        final_success_seed_range: a.final_seed_range(),
+        theta_fingerprints: plan
+            .jobs
+            .chunks(test_targets)
+            .map(|c| format!("{:016x}", c[0].params.fingerprint()))
+            .collect(),
+        report: m.report(),
+    }
+}
+
+/// The report's Table 2 beside ours: pre-training seconds per seed of each meta-learner.
+fn time_table(methods: &[MethodSummary]) -> Vec<TimeRow> {
+    methods
+        .iter()
+        .zip(Method::ALL)
+        .filter_map(|(s, m)| {
+            let minutes = m.report().pretrain_minutes?;
+            let secs = mean(&s.pretrain_seconds_per_seed);
+            Some(TimeRow {
+                method: s.method.clone(),
+                seconds: secs,
+                report_minutes: minutes,
+                times_faster: minutes * 60.0 / secs,
+            })
+        })
+        .collect()
+}
+
+/// Iterations to 80 % success and success at iteration 1, ours beside the report's.
+fn iterations_table(methods: &[MethodSummary]) -> Vec<IterationsRow> {
+    methods
+        .iter()
+        .map(|s| IterationsRow {
+            method: s.method.clone(),
+            iterations_to_80: s.iterations_to_80,
+            per_seed: s.iterations_to_80_per_seed.clone(),
+            report: s.report.iterations_to_80,
+            success_at_1: s.success_at_1,
+            report_success_at_1: s.report.success_at_1,
+        })
+        .collect()
+}
+
+/// `pretrain.csv`, `metrics.csv`, `curve.csv`, the TensorBoard runs, the figure,
+/// `summary.json` and `report.md`.
+fn write_files(
+    run: &RunDir,
+    config: &GraspConfig,
+    test: &[Vec3],
+    pre: &[Vec<Pretrained>],
+    by_method: &[&[JobResult]],
+    aggs: &[Aggregate],
+    summary: &GraspSummary,
+) -> Result<()> {
+    let seeds = &config.seeds;
+    write_pretrain_csv(run, pre)?;
     let mut metrics = format!("method,{}\n", finetune::METRICS_HEADER);
     let mut curve = format!("method,{}\n", finetune::curve_header(seeds));
-    for (m, (r, a)) in Method::ALL.iter().zip(by_method.iter().zip(&aggs)) {
+    for (m, (r, a)) in Method::ALL.iter().zip(by_method.iter().zip(aggs)) {
         let prefix = format!("{},", m.name());
-        finetune::metrics_rows(&mut metrics, &prefix, seeds, &test, r);
+        finetune::metrics_rows(&mut metrics, &prefix, seeds, test, r);
         finetune::curve_rows(&mut curve, &prefix, a);
     }
-    finetune::write_text(&run, "metrics.csv", &metrics)?;
-    finetune::write_text(&run, "curve.csv", &curve)?;
-    write_boards(&run, seeds, &aggs, &pre)?;
-    plot(&aggs, config).save_png(&run.file("success_vs_iteration.png"))?;
-    run.write_summary(&summary)?;
-    finetune::write_text(&run, "report.md", &report(config, &summary))?;
-    Ok(summary)
+    finetune::write_text(run, "metrics.csv", &metrics)?;
+    finetune::write_text(run, "curve.csv", &curve)?;
+    write_boards(run, seeds, aggs, pre)?;
+    plot(aggs, config).save_png(&run.file("success_vs_iteration.png"))?;
+    run.write_summary(summary)?;
+    finetune::write_text(run, "report.md", &report(config, summary))
 }
 
 /// `tb/<method>-seed<seed>`: the fine-tuning curve and, for a meta-learner, its pre-training
