@@ -4,8 +4,8 @@
 
 use metarl_algos::tabular::Judge;
 use metarl_algos::tabular::{
-    EpisodeEnd, Exploration, ExplorationConfig, LearnerConfig, Solution, SolveMethod, StepSize,
-    TabularAlgo, TabularLearner, expected_return, solve,
+    EpisodeEnd, EpisodeStats, Exploration, ExplorationConfig, LearnerConfig, Solution, SolveMethod,
+    StepSize, TabularAlgo, TabularLearner, expected_return, solve,
 };
 use metarl_core::tabular::TabularMdp;
 use metarl_core::validate::{self, Validate};
@@ -325,77 +325,48 @@ pub fn learn(resolved: &Resolved, opts: &LearnOptions) -> Result<LearnSummary> {
         opts.run.out.as_deref(),
     )?;
     run.write_config(cfg)?;
-    let columns = [
-        "episode",
-        "steps",
-        "return",
-        "length",
-        "exploration",
-        "success",
-        "max_q_error",
-        "policy_agreement",
-    ];
-    let mut logger = MetricsLogger::create(&run.path, &columns, true)?;
+    let mut logger = MetricsLogger::create(&run.path, &COLUMNS, true)?;
     let log_every = if cfg.log_every == 0 {
         (cfg.episodes / 1000).max(1)
     } else {
         cfg.log_every
     };
-    let want_frames = opts.gif.is_some();
-    let schedule = if want_frames {
+    // The GIF's frames: (episode, Q-table, exploration value) at the scheduled episodes.
+    let schedule = if opts.gif.is_some() {
         frame_schedule(cfg.episodes, cfg.gif_frames)
     } else {
         Vec::new()
     };
-    let mut next_frame = 0;
     let mut snapshots: Vec<(u64, Vec<f64>, f64)> = Vec::new();
     if schedule.first() == Some(&0) {
-        snapshots.push((
-            0,
-            learner.q().to_vec(),
-            cfg.exploration.value_at(0, cfg.episodes),
-        ));
-        next_frame = 1;
+        let x = cfg.exploration.value_at(0, cfg.episodes);
+        snapshots.push((0, learner.q().to_vec(), x));
     }
+    let mut next_frame = snapshots.len();
     let tail_from = cfg.episodes - (cfg.episodes / 10).max(1);
-    let (mut tail_ret, mut tail_success, mut tail_n) = (0.0, 0u64, 0u64);
-    let mut first_success = None;
+    let mut tail = Tail {
+        ret: 0.0,
+        success: 0,
+        n: 0,
+        first_success: None,
+    };
     let pb = progress::bar(cfg.episodes, "episodes", opts.run.quiet);
     let t0 = Instant::now();
     for e in 0..cfg.episodes {
         let st = learner.run_episode(world, cfg.episodes, |_| {});
         let success =
             st.end == EpisodeEnd::Terminated && world.cell_type(st.last_state) == Cell::Goal;
-        if success && first_success.is_none() {
-            first_success = Some(e + 1);
+        if success && tail.first_success.is_none() {
+            tail.first_success = Some(e + 1);
         }
         if e >= tail_from {
-            tail_ret += st.ret;
-            tail_success += success as u64;
-            tail_n += 1;
+            tail.ret += st.ret;
+            tail.success += success as u64;
+            tail.n += 1;
         }
         let done = e + 1;
         if done % log_every == 0 || done == cfg.episodes {
-            let q = learner.q();
-            if let Some(bad) = q.iter().position(|v| !v.is_finite()) {
-                return Err(Error::NonFinite {
-                    quantity: format!("Q[{bad}]"),
-                    step: learner.steps(),
-                });
-            }
-            let (agree, _) = judge.policy_quality(&learner.greedy_policy());
-            logger.log(
-                done,
-                &[
-                    learner.steps() as f64,
-                    st.ret,
-                    st.length as f64,
-                    st.exploration,
-                    success as u8 as f64,
-                    judge.q_error(q),
-                    agree,
-                ],
-            )?;
+            log_point(&mut logger, &learner, &judge, done, &st, success)?;
         }
         if next_frame < schedule.len() && schedule[next_frame] == done {
             snapshots.push((done, learner.q().to_vec(), st.exploration));
@@ -408,11 +379,77 @@ pub fn learn(resolved: &Resolved, opts: &LearnOptions) -> Result<LearnSummary> {
     let wall = t0.elapsed().as_secs_f64();
     pb.finish_and_clear();
     logger.flush()?;
+    let summary = summarize(resolved, &learner, &judge, &tail, wall, &run);
+    run.write_summary(&summary)?;
+    write_pictures(resolved, opts, &judge, learner.q(), &snapshots)?;
+    Ok(summary)
+}
+
+/// `metrics.csv` columns of a gridworld run.
+const COLUMNS: [&str; 8] = [
+    "episode",
+    "steps",
+    "return",
+    "length",
+    "exploration",
+    "success",
+    "max_q_error",
+    "policy_agreement",
+];
+
+/// Returns and successes of the last 10 % of the episodes, and the first success.
+struct Tail {
+    ret: f64,
+    success: u64,
+    n: u64,
+    first_success: Option<u64>,
+}
+
+/// One `metrics.csv` row after episode `done` (`st`); a non-finite Q-value stops the run.
+fn log_point(
+    logger: &mut MetricsLogger,
+    learner: &TabularLearner,
+    judge: &Judge,
+    done: u64,
+    st: &EpisodeStats,
+    success: bool,
+) -> Result<()> {
+    let q = learner.q();
+    if let Some(bad) = q.iter().position(|v| !v.is_finite()) {
+        return Err(Error::NonFinite {
+            quantity: format!("Q[{bad}]"),
+            step: learner.steps(),
+        });
+    }
+    let (agree, _) = judge.policy_quality(&learner.greedy_policy());
+    let row = [
+        learner.steps() as f64,
+        st.ret,
+        st.length as f64,
+        st.exploration,
+        success as u8 as f64,
+        judge.q_error(q),
+        agree,
+    ];
+    logger.log(done, &row)?;
+    Ok(())
+}
+
+/// `summary.json` of a finished run: the learned table judged against the exact solution.
+fn summarize(
+    resolved: &Resolved,
+    learner: &TabularLearner,
+    judge: &Judge,
+    tail: &Tail,
+    wall: f64,
+    run: &RunDir,
+) -> LearnSummary {
+    let (cfg, world) = (&resolved.config, &resolved.world);
     let policy = learner.greedy_policy();
     let (agreement, regret) = judge.policy_quality(&policy);
     let (greedy_ret, _, _) = expected_return(world, &policy, world.params.max_steps);
     let (opt_ret, _, _) = expected_return(world, &judge.solution().policy, world.params.max_steps);
-    let summary = LearnSummary {
+    LearnSummary {
         scenario: world.name.clone(),
         algo: cfg.algo,
         episodes: cfg.episodes,
@@ -423,14 +460,25 @@ pub fn learn(resolved: &Resolved, opts: &LearnOptions) -> Result<LearnSummary> {
         max_policy_regret: regret,
         greedy_expected_return: greedy_ret,
         optimal_expected_return: opt_ret,
-        mean_return_last_10pct: tail_ret / tail_n.max(1) as f64,
-        success_rate_last_10pct: tail_success as f64 / tail_n.max(1) as f64,
-        first_success_episode: first_success,
+        mean_return_last_10pct: tail.ret / tail.n.max(1) as f64,
+        success_rate_last_10pct: tail.success as f64 / tail.n.max(1) as f64,
+        first_success_episode: tail.first_success,
         wall_seconds: wall,
         run_dir: run.path.display().to_string(),
-    };
-    run.write_summary(&summary)?;
-    let scale = color_scale(&judge.solution().q, learner.q());
+    }
+}
+
+/// The `--gif` of the Q-table's `snapshots` (episode, table, exploration value) and the
+/// `--png` of the final table `q`, with one colour scale.
+fn write_pictures(
+    resolved: &Resolved,
+    opts: &LearnOptions,
+    judge: &Judge,
+    q: &[f64],
+    snapshots: &[(u64, Vec<f64>, f64)],
+) -> Result<()> {
+    let (cfg, world) = (&resolved.config, &resolved.world);
+    let scale = color_scale(&judge.solution().q, q);
     let label = format!("{} {}", world.name, algo_label(cfg.algo));
     if let Some(path) = &opts.gif {
         let first = draw_q_table(
@@ -450,16 +498,10 @@ pub fn learn(resolved: &Resolved, opts: &LearnOptions) -> Result<LearnSummary> {
     }
     if let Some(path) = &opts.png {
         let last = cfg.exploration.value_at(cfg.episodes - 1, cfg.episodes);
-        let canvas = draw_q_table(
-            world,
-            learner.q(),
-            scale,
-            &label,
-            &footer(cfg.episodes, cfg, last),
-        );
+        let canvas = draw_q_table(world, q, scale, &label, &footer(cfg.episodes, cfg, last));
         canvas.save_png(path)?;
     }
-    Ok(summary)
+    Ok(())
 }
 
 fn algo_label(algo: TabularAlgo) -> &'static str {
