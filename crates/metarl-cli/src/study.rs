@@ -4,9 +4,11 @@
 
 use crate::{Format, print_json, threads};
 use clap::{Args, Subcommand};
-use metarl_core::Result;
-use metarl_lab::studies::grasp::{self, GraspConfig, GraspSummary};
-use metarl_lab::studies::reach::{self, StudyConfig, StudySummary};
+use metarl_core::{Error, Result};
+use metarl_lab::studies::Study;
+use metarl_lab::studies::grasp::{self, GraspConfig, GraspReach, GraspSummary};
+use metarl_lab::studies::reach::{self, ReachPpo, StudySummary};
+use metarl_records::config::Layer;
 use metarl_records::run::RunOptions;
 use std::path::PathBuf;
 
@@ -57,15 +59,27 @@ pub struct GraspReachArgs {
 
 /// The study config of a preset with `--set` overrides and seeds applied, validated.
 pub fn grasp_config(preset: &str, set: &[String], seeds: Option<Vec<u64>>) -> Result<GraspConfig> {
-    let mut base = GraspConfig::preset(preset)?;
+    GraspReach::resolve(&flag_layers(preset, seeds, set)?)
+}
+
+/// The layers of a study's flags: `--preset` and `--seeds` first, then every `--set` (later
+/// layers win, so `--set seeds=[...]` overrides `--seeds`).
+fn flag_layers(preset: &str, seeds: Option<Vec<u64>>, set: &[String]) -> Result<Vec<Layer>> {
+    let mut flags = Layer::new("flags");
+    flags.set("preset", preset.into())?;
     if let Some(seeds) = seeds {
-        base.seeds = seeds;
+        let list = seeds
+            .iter()
+            .map(|&s| i64::try_from(s).map(toml::Value::Integer))
+            .collect::<std::result::Result<Vec<_>, _>>()
+            .map_err(|_| Error::invalid("--seeds", format!("{seeds:?}"), "seeds below 2^63"))?;
+        flags.set("seeds", toml::Value::Array(list))?;
     }
-    let mut layer = metarl_records::config::Layer::new("--set");
+    let mut sets = Layer::new("--set");
     for s in set {
-        layer.set_expr(s)?;
+        sets.set_expr(s)?;
     }
-    metarl_records::config::resolve(&base, &[layer])
+    Ok(vec![flags, sets])
 }
 
 /// Arguments of `metarl study reach-ppo`.
@@ -166,17 +180,9 @@ fn print_grasp(s: &GraspSummary) {
 }
 
 fn reach_ppo(a: ReachPpoArgs) -> Result<()> {
-    let mut base = StudyConfig::preset(&a.preset)?;
-    if let Some(seeds) = a.seeds {
-        base.seeds = seeds;
-    }
-    let mut layer = metarl_records::config::Layer::new("--set");
-    for s in &a.set {
-        layer.set_expr(s)?;
-    }
     // Resolving validates too (a custom target file's unreachable targets included), so bad
     // values stop here, before a run folder exists.
-    let config = metarl_records::config::resolve(&base, &[layer])?;
+    let config = ReachPpo::resolve(&flag_layers(&a.preset, a.seeds, &a.set)?)?;
     let threads = threads(a.threads)?;
     let summary = reach::run(&config, &RunOptions::new(a.runs, a.out, threads, a.quiet))?;
     match a.format {

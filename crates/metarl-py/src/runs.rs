@@ -12,7 +12,10 @@ use metarl_core::vec_env::ActionBatch;
 use metarl_core::{Error, Result};
 use metarl_lab::runs::train::RunPolicy;
 use metarl_lab::runs::{gridworld, meta_train, train as lab_train};
-use metarl_lab::studies::{grasp, morphology, reach};
+use metarl_lab::studies::Study;
+use metarl_lab::studies::grasp::GraspReach;
+use metarl_lab::studies::morphology::{self, Morphology};
+use metarl_lab::studies::reach::ReachPpo;
 use metarl_meta::Executor;
 use metarl_records::config::Layer;
 use metarl_records::run::{RunDir, RunOptions};
@@ -59,26 +62,6 @@ fn layers(config: &Bound<'_, PyAny>, set: Vec<String>) -> PyResult<Vec<Layer>> {
     }
     out.push(sets);
     Ok(out)
-}
-
-/// A string key that says how a study starts (`preset`, `env`, ...), removed from every layer
-/// (last wins).
-fn take_string(layers: &mut [Layer], key: &str) -> Result<Option<String>> {
-    let mut found = None;
-    for l in layers.iter_mut() {
-        match l.table.remove(key) {
-            None => {}
-            Some(toml::Value::String(s)) => found = Some(s),
-            Some(other) => {
-                return Err(Error::invalid(
-                    format!("{key} (in {})", l.source),
-                    other.to_string(),
-                    "a string",
-                ));
-            }
-        }
-    }
-    Ok(found)
 }
 
 /// The `threads` key (at least 1; default: every core), removed from every layer.
@@ -131,6 +114,15 @@ fn with_threads(at: &RunOptions, threads: usize) -> RunOptions {
     }
 }
 
+/// A study from config layers: `threads` says how it runs, every other key is the study's
+/// (its `preset` first), as the CLI's `--set` gives them.
+fn run_study<S: Study>(layers: &mut [Layer], at: &RunOptions) -> Result<(String, String, PathBuf)> {
+    let threads = take_threads(layers)?;
+    let cfg = S::resolve(layers)?;
+    let s = S::run(&cfg, &with_threads(at, threads))?;
+    Ok((S::NAME.into(), json(&s)?, S::run_dir(&s).to_path_buf()))
+}
+
 /// Runs the config; returns (kind, summary JSON, run folder).
 fn dispatch(
     mut layers: Vec<Layer>,
@@ -157,68 +149,9 @@ fn dispatch(
             let dir = PathBuf::from(&s.run_dir);
             Ok(("gridworld".into(), json(&s)?, dir))
         }
-        Some("reach-ppo") => {
-            // The CLI's knobs: preset, seeds, threads.
-            let mut preset = "quick".to_string();
-            let mut seeds = None;
-            let mut threads = None;
-            for l in &layers {
-                for (k, v) in &l.table {
-                    let bad = |allowed: &str| {
-                        Error::invalid(format!("{k} (in {})", l.source), v.to_string(), allowed)
-                    };
-                    match (k.as_str(), v) {
-                        ("preset", toml::Value::String(s)) => preset = s.clone(),
-                        ("preset", _) => return Err(bad("quick, paper, smoke")),
-                        ("seeds", toml::Value::Array(a)) => {
-                            let s: Option<Vec<u64>> = a
-                                .iter()
-                                .map(|x| x.as_integer().and_then(|i| u64::try_from(i).ok()))
-                                .collect();
-                            seeds = Some(s.ok_or_else(|| bad("a list of seeds >= 0"))?);
-                        }
-                        ("seeds", _) => return Err(bad("a list of seeds >= 0")),
-                        ("threads", toml::Value::Integer(i)) if *i >= 1 => {
-                            threads = Some(*i as usize)
-                        }
-                        ("threads", _) => return Err(bad("at least 1")),
-                        _ => {
-                            return Err(Error::UnknownKey {
-                                key: format!("{k} (in {})", l.source),
-                                known: "preset, seeds, study, threads".into(),
-                            });
-                        }
-                    }
-                }
-            }
-            let mut cfg = reach::StudyConfig::preset(&preset)?;
-            if let Some(s) = seeds {
-                cfg.seeds = s;
-            }
-            let threads = threads
-                .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-            let s = reach::run(&cfg, &with_threads(at, threads))?;
-            Ok(("reach-ppo".into(), json(&s)?, s.run_dir))
-        }
-        Some("grasp-reach") => {
-            // `preset` picks the defaults, `threads` how it runs; every other key is a
-            // grasp-reach config key, as `--set` gives on the CLI.
-            let preset = take_string(&mut layers, "preset")?.unwrap_or_else(|| "quick".into());
-            let threads = take_threads(&mut layers)?;
-            let cfg =
-                metarl_records::config::resolve(&grasp::GraspConfig::preset(&preset)?, &layers)?;
-            let s = grasp::run(&cfg, &with_threads(at, threads))?;
-            Ok(("grasp-reach".into(), json(&s)?, s.run_dir.clone()))
-        }
-        Some("morphology") => {
-            // `preset`, `env` and `experiment` pick the defaults (as the CLI's flags do),
-            // `threads` how it runs; every other key is a morphology config key.
-            let threads = take_threads(&mut layers)?;
-            let cfg = morphology::resolve_config(&layers, None, None, None)?;
-            let opts = morphology::MorphologyOptions::new(with_threads(at, threads));
-            let s = morphology::run(&cfg, &opts)?;
-            Ok(("morphology".into(), json(&s)?, s.run_dir.clone()))
-        }
+        Some(ReachPpo::NAME) => run_study::<ReachPpo>(&mut layers, at),
+        Some(GraspReach::NAME) => run_study::<GraspReach>(&mut layers, at),
+        Some(Morphology::NAME) => run_study::<Morphology>(&mut layers, at),
         Some("meta-train") => {
             let base = meta_train::preset_of(&layers)?;
             let cfg = meta_train::resolve_config(&base, &layers)?;

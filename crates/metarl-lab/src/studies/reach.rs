@@ -26,10 +26,11 @@ use metarl_core::{Error, Result};
 use metarl_draw::plot::{LineChart, Series};
 use metarl_envs::reach::kinematics::Vec3;
 use metarl_meta::{EnvSpec, InnerLearner, JobResult, LocalExecutor, PpoInner};
+use metarl_records::config::Layer;
 use metarl_records::run::{RunDir, RunOptions};
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 /// Names of the presets.
 pub const PRESETS: [&str; 3] = ["quick", "paper", "smoke"];
@@ -386,6 +387,28 @@ fn report(config: &StudyConfig, s: &StudySummary) -> String {
          every point in `metrics.csv`, the aggregated curve in `curve.csv`."
     );
     r
+}
+
+/// `metarl study reach-ppo` as a [`Study`](crate::studies::Study).
+pub struct ReachPpo;
+
+impl crate::studies::Study for ReachPpo {
+    const NAME: &'static str = "reach-ppo";
+    type Config = StudyConfig;
+    type Summary = StudySummary;
+
+    fn resolve(layers: &[Layer]) -> Result<StudyConfig> {
+        let (preset, rest) = crate::studies::split_preset(layers)?;
+        metarl_records::config::resolve(&StudyConfig::preset(&preset)?, &rest)
+    }
+
+    fn run(config: &StudyConfig, opts: &RunOptions) -> Result<StudySummary> {
+        run(config, opts)
+    }
+
+    fn run_dir(summary: &StudySummary) -> &Path {
+        &summary.run_dir
+    }
 }
 
 #[cfg(test)]

@@ -34,6 +34,31 @@ pub use fairness::*;
 pub use report::*;
 pub use run::*;
 
+/// `metarl study grasp-reach` as a [`Study`](crate::studies::Study).
+pub struct GraspReach;
+
+impl crate::studies::Study for GraspReach {
+    const NAME: &'static str = "grasp-reach";
+    type Config = GraspConfig;
+    type Summary = GraspSummary;
+
+    fn resolve(layers: &[metarl_records::config::Layer]) -> metarl_core::Result<GraspConfig> {
+        let (preset, rest) = crate::studies::split_preset(layers)?;
+        metarl_records::config::resolve(&GraspConfig::preset(&preset)?, &rest)
+    }
+
+    fn run(
+        config: &GraspConfig,
+        opts: &metarl_records::run::RunOptions,
+    ) -> metarl_core::Result<GraspSummary> {
+        run(config, opts)
+    }
+
+    fn run_dir(summary: &GraspSummary) -> &std::path::Path {
+        &summary.run_dir
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::fairness::{RULE_GOALS, RULE_INIT, RULE_PPO, RULE_WORK};

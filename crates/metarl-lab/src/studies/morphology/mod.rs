@@ -373,6 +373,29 @@ impl MorphologyOptions {
     }
 }
 
+/// `metarl study morphology` as a [`Study`](crate::studies::Study): a new study (resuming and
+/// the checkpoint interval are [`run`]'s, through [`MorphologyOptions`]).
+pub struct Morphology;
+
+impl crate::studies::Study for Morphology {
+    const NAME: &'static str = "morphology";
+    type Config = MorphologyConfig;
+    type Summary = MorphologySummary;
+
+    /// `preset`, `env` and `experiment` pick the defaults (as the CLI's flags do).
+    fn resolve(layers: &[metarl_records::config::Layer]) -> Result<MorphologyConfig> {
+        resolve_config(layers, None, None, None)
+    }
+
+    fn run(config: &MorphologyConfig, opts: &RunOptions) -> Result<MorphologySummary> {
+        run(config, &MorphologyOptions::new(opts.clone()))
+    }
+
+    fn run_dir(summary: &MorphologySummary) -> &Path {
+        &summary.run_dir
+    }
+}
+
 /// The training and evaluation tasks of an experiment.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TaskSplit {
