@@ -1,9 +1,10 @@
 """The architecture of docs/architecture.md, held to the code.
 
 The code map's "may use" column is the whole list of metarl crates a crate may depend on; these
-tests read it and compare it with every crate's Cargo.toml, and check that no two modules of a
+tests read it and compare it with every crate's Cargo.toml, check that no two modules of a
 crate depend on each other in a circle (`crate::` and `super::` paths outside comments and test
-modules).
+modules), and keep the number of functions longer than 80 lines from growing (a ratchet: lower
+`LONG_FUNCTIONS_AT_MOST` when one is split, never raise it).
 """
 
 from __future__ import annotations
@@ -121,6 +122,52 @@ def test_no_module_depends_on_itself_through_others():
         if src.is_dir():
             found = circles(module_graph(src))
             assert not found, f"{crate.name}: modules in a circle: {found}"
+
+
+#: Functions outside tests longer than this many lines count as long (docs/architecture.md,
+#: "Known debts").
+LONG_FUNCTION = 80
+#: How many long functions there may be; only ever lowered.
+LONG_FUNCTIONS_AT_MOST = 36
+
+
+def long_functions(path: pathlib.Path) -> list[tuple[int, str]]:
+    """(length, name) of every function longer than LONG_FUNCTION lines outside the file's
+    test module, by brace counting (strings and comments stripped)."""
+    lines = path.read_text(encoding="utf-8").split("\n")
+    end = next((i for i, line in enumerate(lines) if line.startswith("#[cfg(test)]")), len(lines))
+    found = []
+    i = 0
+    fn_start = re.compile(r"\s*(pub(\([a-z]+\))?\s+)?(const\s+)?(async\s+)?fn\s+([a-z_0-9]+)")
+    while i < end:
+        m = fn_start.match(lines[i])
+        if not m or lines[i].strip().startswith("//"):
+            i += 1
+            continue
+        depth, started, j = 0, False, i
+        while j < end:
+            code = re.sub(r'"(\\.|[^"\\])*"', '""', lines[j])
+            code = re.sub(r"'(\\.|[^'\\])'", "''", code).split("//")[0]
+            depth += code.count("{") - code.count("}")
+            started = started or "{" in code
+            if (started and depth <= 0) or (not started and code.rstrip().endswith(";")):
+                break
+            j += 1
+        if j - i + 1 > LONG_FUNCTION:
+            found.append((j - i + 1, m.group(5)))
+        i = j + 1 if started else i + 1
+    return found
+
+
+def test_long_functions_do_not_multiply():
+    long = []
+    for path in sorted(CRATES.glob("*/src/**/*.rs")):
+        long += [(n, f"{path.relative_to(CRATES)}:{name}") for n, name in long_functions(path)]
+    long.sort(reverse=True)
+    listing = "\n".join(f"{n:4} {where}" for n, where in long)
+    assert len(long) <= LONG_FUNCTIONS_AT_MOST, (
+        f"{len(long)} functions over {LONG_FUNCTION} lines (at most {LONG_FUNCTIONS_AT_MOST}):\n{listing}"
+    )
 
 
 def test_the_circle_finder_finds_circles():

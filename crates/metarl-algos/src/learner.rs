@@ -100,6 +100,16 @@ pub struct FinishedEpisode {
     pub success: bool,
 }
 
+impl From<&crate::offpolicy::EpisodeStats> for FinishedEpisode {
+    fn from(e: &crate::offpolicy::EpisodeStats) -> Self {
+        FinishedEpisode {
+            episode_return: e.ret,
+            length: e.length,
+            success: e.success,
+        }
+    }
+}
+
 /// What one iteration did: the episodes it finished and one `metrics.csv` row without its
 /// first two columns (`global_step`, `iteration`), in the order of [`Learner::columns`].
 #[derive(Clone, Debug)]

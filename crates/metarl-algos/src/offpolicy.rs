@@ -165,17 +165,11 @@ pub(crate) fn matching_replay(
 pub(crate) fn collect_steps<U>(
     steps: u64,
     mut step: impl FnMut() -> Result<(Option<EpisodeStats>, Option<U>)>,
-) -> Result<(Vec<crate::learner::FinishedEpisode>, Vec<U>)> {
+) -> Result<(Vec<EpisodeStats>, Vec<U>)> {
     let (mut episodes, mut updates) = (Vec::new(), Vec::new());
     for _ in 0..steps {
         let (episode, update) = step()?;
-        if let Some(e) = episode {
-            episodes.push(crate::learner::FinishedEpisode {
-                episode_return: e.ret,
-                length: e.length,
-                success: e.success,
-            });
-        }
+        episodes.extend(episode);
         updates.extend(update);
     }
     Ok((episodes, updates))

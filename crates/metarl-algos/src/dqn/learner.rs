@@ -3,7 +3,7 @@
 
 use super::Dqn;
 use crate::eval::EvalStats;
-use crate::learner::{Algo, Iteration, Learner, episode_means, mean_of};
+use crate::learner::{Algo, FinishedEpisode, Iteration, Learner, episode_means, mean_of};
 use crate::offpolicy::collect_steps;
 use metarl_core::vec_env::ActionBatch;
 use metarl_core::vec_env::VecEnv;
@@ -37,11 +37,12 @@ impl Learner for Dqn {
     fn iterate(&mut self, vec: &mut VecEnv, steps: u64) -> Result<Iteration> {
         let env = vec.envs_mut()[0].as_mut();
         let mut epsilon = f64::NAN;
-        let (episodes, updates) = collect_steps(steps, || {
+        let (finished, updates) = collect_steps(steps, || {
             let out = self.step(env)?;
             epsilon = out.epsilon;
             Ok((out.episode, out.update))
         })?;
+        let episodes: Vec<FinishedEpisode> = finished.iter().map(FinishedEpisode::from).collect();
         let mut values = episode_means(&episodes);
         values.extend([
             epsilon,

@@ -3,7 +3,7 @@
 
 use super::{CriticStats, Td3};
 use crate::eval::EvalStats;
-use crate::learner::{Algo, Iteration, Learner, episode_means, mean_of};
+use crate::learner::{Algo, FinishedEpisode, Iteration, Learner, episode_means, mean_of};
 use crate::offpolicy::collect_steps;
 use metarl_core::vec_env::ActionBatch;
 use metarl_core::vec_env::VecEnv;
@@ -39,10 +39,11 @@ impl Learner for Td3 {
 
     fn iterate(&mut self, vec: &mut VecEnv, steps: u64) -> Result<Iteration> {
         let env = vec.envs_mut()[0].as_mut();
-        let (episodes, updates) = collect_steps(steps, || {
+        let (finished, updates) = collect_steps(steps, || {
             let out = self.step(env)?;
             Ok((out.episode, out.update))
         })?;
+        let episodes: Vec<FinishedEpisode> = finished.iter().map(FinishedEpisode::from).collect();
         let c = |f: &dyn Fn(&CriticStats) -> f64| mean_of(updates.iter().map(|u| f(&u.critic)));
         let mut values = episode_means(&episodes);
         values.extend([
