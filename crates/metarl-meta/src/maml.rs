@@ -14,7 +14,7 @@
 //!
 //! Both orders share everything else: a task batch per iteration from the run seed
 //! (`outer::batch`), one [`Job`](crate::job::Job) per task on the executor
-//! (`outer::run_batch`), the averaged gradient with Adam on theta ([`gradient_step`]), and the
+//! (`outer::run_batch`), the averaged gradient with Adam on theta (`gradient_step`), and the
 //! checkpoint record.
 
 use crate::executor::Executor;

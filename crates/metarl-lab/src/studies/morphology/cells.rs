@@ -407,6 +407,153 @@ struct PpoProgress {
     wall_seconds: u64,
 }
 
+/// An MQL cell's evaluation points so far: the meta-trained policy's (`plain`) and, in
+/// zero-shot, the adapted copy's with each adaptation's statistics.
+#[derive(Default)]
+struct MqlPoints {
+    plain: Vec<EvalPoint>,
+    adapted: Vec<EvalPoint>,
+    adapt_stats: Vec<AdaptStats>,
+}
+
+/// What an MQL cell evaluates with: the study's split, environments and settings.
+struct MqlEval<'a> {
+    split: &'a TaskSplit,
+    make: &'a MakeEnv<'a>,
+    seed: u64,
+    episodes: usize,
+    max_steps: usize,
+    /// Whether the `mql` curve is the adapted copy's (zero-shot: every evaluation task is new).
+    adapt: bool,
+}
+
+impl MqlEval<'_> {
+    /// One evaluation point after `done` training steps; `recent` (the training returns since
+    /// the last point) is consumed.
+    fn point(
+        &self,
+        mql: &mut Mql,
+        done: u64,
+        recent: &mut Vec<f64>,
+        pts: &mut MqlPoints,
+    ) -> Result<()> {
+        let (episodes, max_steps) = (self.episodes, self.max_steps);
+        let point = pts.plain.len() as u64;
+        let plain = evaluate_all(self.split, self.make, self.seed, point, |mut env, _, s| {
+            Ok(mql
+                .evaluate(env.as_mut(), episodes, s, max_steps)?
+                .mean_return)
+        })?;
+        let train_return = mean(recent);
+        recent.clear();
+        if self.adapt {
+            let stats = &mut pts.adapt_stats;
+            let adapted =
+                evaluate_all(self.split, self.make, self.seed, point, |mut env, _, s| {
+                    let (mut nets, st) =
+                        mql.adapt(env.as_mut(), derive_seed(s, &[STREAM_ADAPT]))?;
+                    stats.push(st);
+                    Ok(mql
+                        .evaluate_adapted(&mut nets, env.as_mut(), episodes, s, max_steps)?
+                        .mean_return)
+                })?;
+            pts.adapted.push(EvalPoint {
+                env_steps: done,
+                eval_return: mean(&adapted),
+                per_task: adapted,
+                train_return,
+            });
+        }
+        pts.plain.push(EvalPoint {
+            env_steps: done,
+            eval_return: mean(&plain),
+            per_task: plain,
+            train_return,
+        });
+        Ok(())
+    }
+}
+
+/// A new MQL learner for the cell, or the one its checkpoint holds (with its environments,
+/// points and schedule restored); returns the learner, the next evaluation step and the
+/// wall seconds already spent.
+fn start_mql(
+    config: &MorphologyConfig,
+    split: &TaskSplit,
+    env0: &dyn Env,
+    envs: &mut [Box<dyn Env>],
+    seed: u64,
+    ck: Option<&Checkpoint>,
+    pts: &mut MqlPoints,
+) -> Result<(Mql, u64, f64)> {
+    let Some(ck) = ck else {
+        let mql = Mql::new(
+            config.mql.clone(),
+            split.train.len(),
+            env0.observation_space(),
+            env0.action_space(),
+            derive_seed(seed, &[STREAM_MQL]),
+        )?;
+        return Ok((mql, config.eval_every, 0.0));
+    };
+    let mql = Mql::load(ck, "mql", env0.observation_space(), env0.action_space())?;
+    load_envs(envs, &ck.json::<Vec<Vec<u8>>>("envs")?, ck)?;
+    let p: MqlProgress = ck.json("progress")?;
+    pts.plain = p.plain.iter().map(SavedPoint::restore).collect();
+    pts.adapted = p.adapted.iter().map(SavedPoint::restore).collect();
+    pts.adapt_stats = p.adaptation.iter().map(SavedAdapt::restore).collect();
+    Ok((mql, p.next_eval, f64::from_bits(p.wall_seconds)))
+}
+
+/// The cell's checkpoint between evaluations: the learner, its environments and the points
+/// (episodes are drained and `recent` is empty right after an evaluation).
+fn mql_checkpoint(
+    mql: &Mql,
+    envs: &[Box<dyn Env>],
+    pts: &MqlPoints,
+    next_eval: u64,
+    wall_seconds: f64,
+) -> Result<Checkpoint> {
+    let mut ck = Checkpoint::new();
+    mql.save(&mut ck, "mql")?;
+    ck.set_json("envs", &save_envs(envs)?)?;
+    ck.set_json(
+        "progress",
+        &MqlProgress {
+            plain: pts.plain.iter().map(SavedPoint::of).collect(),
+            adapted: pts.adapted.iter().map(SavedPoint::of).collect(),
+            adaptation: pts.adapt_stats.iter().map(SavedAdapt::of).collect(),
+            next_eval,
+            wall_seconds: wall_seconds.to_bits(),
+        },
+    )?;
+    Ok(ck)
+}
+
+/// A TensorBoard run per curve of an MQL cell, each with whether it is the adapted one.
+fn mql_boards(
+    c: &Cell<'_>,
+    config: &MorphologyConfig,
+    seed: u64,
+    adapt: bool,
+    pts: &MqlPoints,
+) -> Result<Vec<(bool, Board)>> {
+    let want = |m: &str| config.methods.iter().any(|x| x == m);
+    let mut boards = Vec::new();
+    if want("mql") {
+        let b = if adapt {
+            c.board("mql", seed, &pts.adapted, &pts.adapt_stats)?
+        } else {
+            c.board("mql", seed, &pts.plain, &[])?
+        };
+        boards.push((adapt, b));
+    }
+    if want("td3-context") {
+        boards.push((false, c.board("td3-context", seed, &pts.plain, &[])?));
+    }
+    Ok(boards)
+}
+
 fn run_mql(
     config: &MorphologyConfig,
     split: &TaskSplit,
@@ -417,104 +564,36 @@ fn run_mql(
     let started = Instant::now();
     let env0 = make(&split.train[0])?;
     let mut envs: Vec<Box<dyn Env>> = split.train.iter().map(make).collect::<Result<_>>()?;
-    let want = |m: &str| config.methods.iter().any(|x| x == m);
+    let ck = cell.map(Cell::load).transpose()?.flatten();
+    let mut pts = MqlPoints::default();
+    let (mut mql, mut next_eval, wall_before) = start_mql(
+        config,
+        split,
+        env0.as_ref(),
+        &mut envs,
+        seed,
+        ck.as_ref(),
+        &mut pts,
+    )?;
     // On seen tasks (multitask) MQL is the meta-trained policy itself; adaptation is for a
     // new task.
-    let adapt = want("mql") && config.zero_shot();
-    let (episodes, max_steps) = (config.eval_episodes, config.max_episode_steps);
-    let ck = match cell {
-        Some(c) => c.load()?,
-        None => None,
-    };
-    let mut plain_points = Vec::new();
-    let mut adapted_points = Vec::new();
-    let mut adapt_stats = Vec::new();
-    let mut next_eval = config.eval_every;
-    let mut wall_before = 0.0;
-    let mut mql = match &ck {
-        None => Mql::new(
-            config.mql.clone(),
-            split.train.len(),
-            env0.observation_space(),
-            env0.action_space(),
-            derive_seed(seed, &[STREAM_MQL]),
-        )?,
-        Some(ck) => {
-            let mql = Mql::load(ck, "mql", env0.observation_space(), env0.action_space())?;
-            load_envs(&mut envs, &ck.json::<Vec<Vec<u8>>>("envs")?, ck)?;
-            let p: MqlProgress = ck.json("progress")?;
-            plain_points = p.plain.iter().map(SavedPoint::restore).collect();
-            adapted_points = p.adapted.iter().map(SavedPoint::restore).collect();
-            adapt_stats = p.adaptation.iter().map(SavedAdapt::restore).collect();
-            next_eval = p.next_eval;
-            wall_before = f64::from_bits(p.wall_seconds);
-            mql
-        }
+    let adapt = config.methods.iter().any(|m| m == "mql") && config.zero_shot();
+    let eval = MqlEval {
+        split,
+        make,
+        seed,
+        episodes: config.eval_episodes,
+        max_steps: config.max_episode_steps,
+        adapt,
     };
     let mut recent = Vec::new();
-    let evaluate = |mql: &mut Mql,
-                    done: u64,
-                    recent: &mut Vec<f64>,
-                    plain_points: &mut Vec<EvalPoint>,
-                    adapted_points: &mut Vec<EvalPoint>,
-                    adapt_stats: &mut Vec<AdaptStats>|
-     -> Result<()> {
-        let point = plain_points.len() as u64;
-        let plain = evaluate_all(split, make, seed, point, |mut env, _, s| {
-            Ok(mql
-                .evaluate(env.as_mut(), episodes, s, max_steps)?
-                .mean_return)
-        })?;
-        let train_return = mean(recent);
-        recent.clear();
-        if adapt {
-            let adapted = evaluate_all(split, make, seed, point, |mut env, _, s| {
-                let (mut nets, st) = mql.adapt(env.as_mut(), derive_seed(s, &[STREAM_ADAPT]))?;
-                adapt_stats.push(st);
-                Ok(mql
-                    .evaluate_adapted(&mut nets, env.as_mut(), episodes, s, max_steps)?
-                    .mean_return)
-            })?;
-            adapted_points.push(EvalPoint {
-                env_steps: done,
-                eval_return: mean(&adapted),
-                per_task: adapted,
-                train_return,
-            });
-        }
-        plain_points.push(EvalPoint {
-            env_steps: done,
-            eval_return: mean(&plain),
-            per_task: plain,
-            train_return,
-        });
-        Ok(())
-    };
     if ck.is_none() {
-        evaluate(
-            &mut mql,
-            0,
-            &mut recent,
-            &mut plain_points,
-            &mut adapted_points,
-            &mut adapt_stats,
-        )?;
+        eval.point(&mut mql, 0, &mut recent, &mut pts)?;
     }
-    // A board per curve of the cell, with whether it is the adapted one.
-    let mut boards = Vec::new();
-    if let Some(c) = cell {
-        if want("mql") {
-            let b = if adapt {
-                c.board("mql", seed, &adapted_points, &adapt_stats)?
-            } else {
-                c.board("mql", seed, &plain_points, &[])?
-            };
-            boards.push((adapt, b));
-        }
-        if want("td3-context") {
-            boards.push((false, c.board("td3-context", seed, &plain_points, &[])?));
-        }
-    }
+    let mut boards = match cell {
+        Some(c) => mql_boards(c, config, seed, eval.adapt, &pts)?,
+        None => Vec::new(),
+    };
     while mql.counters().global_step < config.total_steps {
         let target = next_eval.min(config.total_steps);
         if let Some(s) = cell.and_then(|c| c.stop_before(target)) {
@@ -527,40 +606,19 @@ fn run_mql(
         while next_eval <= done {
             next_eval += config.eval_every;
         }
-        evaluate(
-            &mut mql,
-            done,
-            &mut recent,
-            &mut plain_points,
-            &mut adapted_points,
-            &mut adapt_stats,
-        )?;
+        eval.point(&mut mql, done, &mut recent, &mut pts)?;
         for (adapted, b) in &mut boards {
-            if *adapted {
-                b.push(&adapted_points, &adapt_stats)?;
-            } else {
-                b.push(&plain_points, &[])?;
+            match adapted {
+                true => b.push(&pts.adapted, &pts.adapt_stats)?,
+                false => b.push(&pts.plain, &[])?,
             }
         }
         if let Some(c) = cell
             && done < config.total_steps
-            && c.due(plain_points.len())
+            && c.due(pts.plain.len())
         {
-            // Episodes are drained and `recent` is empty right after an evaluation.
-            let mut ck = Checkpoint::new();
-            mql.save(&mut ck, "mql")?;
-            ck.set_json("envs", &save_envs(&envs)?)?;
-            ck.set_json(
-                "progress",
-                &MqlProgress {
-                    plain: plain_points.iter().map(SavedPoint::of).collect(),
-                    adapted: adapted_points.iter().map(SavedPoint::of).collect(),
-                    adaptation: adapt_stats.iter().map(SavedAdapt::of).collect(),
-                    next_eval,
-                    wall_seconds: (wall_before + started.elapsed().as_secs_f64()).to_bits(),
-                },
-            )?;
-            c.save(ck)?;
+            let wall = wall_before + started.elapsed().as_secs_f64();
+            c.save(mql_checkpoint(&mql, &envs, &pts, next_eval, wall)?)?;
         }
     }
     if let Some(c) = cell {
@@ -568,15 +626,8 @@ fn run_mql(
         mql.save_policy(&mut ck, "mql")?;
         c.save_policy(ck)?;
     }
-    Ok(mql_curves(
-        config,
-        seed,
-        plain_points,
-        adapted_points,
-        adapt_stats,
-        mql.counters().updates,
-        wall_before + started.elapsed().as_secs_f64(),
-    ))
+    let wall = wall_before + started.elapsed().as_secs_f64();
+    Ok(mql_curves(config, seed, pts, mql.counters().updates, wall))
 }
 
 /// The curves one MQL training run gives, as the config asks: `mql` (the adapted copy's
@@ -585,12 +636,15 @@ fn run_mql(
 fn mql_curves(
     config: &MorphologyConfig,
     seed: u64,
-    plain: Vec<EvalPoint>,
-    adapted: Vec<EvalPoint>,
-    adaptation: Vec<AdaptStats>,
+    pts: MqlPoints,
     gradient_steps: u64,
     wall_seconds: f64,
 ) -> Vec<JobCurve> {
+    let MqlPoints {
+        plain,
+        adapted,
+        adapt_stats: adaptation,
+    } = pts;
     let want = |m: &str| config.methods.iter().any(|x| x == m);
     let curve = |method: &str, points: Vec<EvalPoint>, adaptation: Vec<AdaptStats>| JobCurve {
         method: method.into(),
@@ -878,15 +932,14 @@ pub(super) fn curves_so_far(dir: &Path) -> Result<Vec<JobCurve>> {
             out.extend(read_finished(&done)?);
         } else if checkpoint.is_file() {
             out.extend(match read_progress(&checkpoint, family)? {
-                Progress::Mql(p) => mql_curves(
-                    &config,
-                    seed,
-                    p.plain,
-                    p.adapted,
-                    p.adaptation,
-                    p.gradient_steps,
-                    p.wall_seconds,
-                ),
+                Progress::Mql(p) => {
+                    let pts = MqlPoints {
+                        plain: p.plain,
+                        adapted: p.adapted,
+                        adapt_stats: p.adaptation,
+                    };
+                    mql_curves(&config, seed, pts, p.gradient_steps, p.wall_seconds)
+                }
                 Progress::Ppo(p) => vec![JobCurve {
                     method: "mtppo".into(),
                     seed,
