@@ -23,7 +23,9 @@ pub struct StepInfo {
     pub reward: f64,
     /// The MDP reached a terminal state: do not bootstrap from the next observation.
     pub terminated: bool,
-    /// The episode was cut short (time limit, instability): bootstrap from the next observation.
+    /// The episode was cut short (time limit, instability). At a time limit it may be set
+    /// together with `terminated` ([`TimeLimit`]); bootstrap from the next observation only
+    /// when `terminated` is not.
     pub truncated: bool,
     /// The task's success criterion holds after this step (false for tasks without one).
     pub success: bool,
@@ -35,6 +37,42 @@ impl StepInfo {
     /// Whether the episode is over for either reason.
     pub fn done(&self) -> bool {
         self.terminated || self.truncated
+    }
+}
+
+/// The one time limit every environment uses, Gymnasium's `TimeLimit` as a value the
+/// environment owns: it counts the steps since reset and truncates the step that reaches the
+/// limit.
+///
+/// As in Gymnasium, that step reports `truncated` even when it also terminated; learners
+/// bootstrap only from steps that are `truncated && !terminated`, and episode statistics count
+/// an episode as truncated only when it did not terminate. The limit itself is not stored here:
+/// it stays in the environment's config, the one place it is set.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct TimeLimit {
+    elapsed: usize,
+}
+
+impl TimeLimit {
+    /// A clock at `elapsed` steps (as restored from a saved state).
+    pub const fn at(elapsed: usize) -> Self {
+        Self { elapsed }
+    }
+
+    /// Steps taken since the last reset.
+    pub const fn elapsed(&self) -> usize {
+        self.elapsed
+    }
+
+    /// Back to zero steps (on reset).
+    pub fn reset(&mut self) {
+        self.elapsed = 0;
+    }
+
+    /// Counts one step and says whether it is truncated: `max` steps have now been taken.
+    pub fn tick(&mut self, max: usize) -> bool {
+        self.elapsed += 1;
+        self.elapsed >= max
     }
 }
 
@@ -302,6 +340,17 @@ impl<E: Env + ?Sized> Env for Box<E> {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn time_limit_truncates_the_step_that_reaches_it() {
+        let mut clock = TimeLimit::default();
+        let flags: Vec<bool> = (0..4).map(|_| clock.tick(3)).collect();
+        assert_eq!(flags, [false, false, true, true]);
+        assert_eq!(clock.elapsed(), 4);
+        clock.reset();
+        assert_eq!((clock.elapsed(), clock.tick(1)), (0, true));
+        assert!(TimeLimit::at(2).tick(3));
+    }
+
     use super::*;
 
     #[test]

@@ -17,7 +17,7 @@ pub mod task;
 pub mod validate;
 pub mod vec_env;
 
-pub use env::{ActionRef, Env, Step, StepInfo};
+pub use env::{ActionRef, Env, Step, StepInfo, TimeLimit};
 pub use error::{Error, Result};
 pub use rng::{Rng, derive_seed, rng_from};
 pub use space::Space;

@@ -10,7 +10,7 @@
 use metarl_core::env::{check_action, state};
 use metarl_core::rng::unit_f64;
 use metarl_core::validate::{Validate, at_least};
-use metarl_core::{ActionRef, Env, Error, Result, Rng, Space, StepInfo, rng_from};
+use metarl_core::{ActionRef, Env, Error, Result, Rng, Space, StepInfo, TimeLimit, rng_from};
 use serde::{Deserialize, Serialize};
 
 /// Gravity (m/s^2).
@@ -60,7 +60,7 @@ pub struct CartPole {
     act_space: Space,
     rng: Rng,
     state: [f64; 4],
-    elapsed: usize,
+    clock: TimeLimit,
     running: bool,
 }
 
@@ -85,7 +85,7 @@ impl CartPole {
             act_space: Space::Discrete { n: 2 },
             rng: rng_from(0),
             state: [0.0; 4],
-            elapsed: 0,
+            clock: TimeLimit::default(),
             running: false,
         })
     }
@@ -135,7 +135,7 @@ impl Env for CartPole {
         let s = (
             &self.rng,
             state::bits(&self.state),
-            self.elapsed,
+            self.clock.elapsed(),
             self.running,
         );
         state::encode("cartpole", &s)
@@ -146,7 +146,7 @@ impl Env for CartPole {
             state::decode("cartpole", bytes)?;
         self.state = state::from_bits("cartpole", "state", &st)?;
         self.rng = rng;
-        self.elapsed = elapsed;
+        self.clock = TimeLimit::at(elapsed);
         self.running = running;
         Ok(())
     }
@@ -158,7 +158,7 @@ impl Env for CartPole {
         for s in &mut self.state {
             *s = -0.05 + 0.1 * unit_f64(&mut self.rng);
         }
-        self.elapsed = 0;
+        self.clock.reset();
         self.running = true;
         self.write_obs(obs);
         Ok(())
@@ -193,12 +193,11 @@ impl Env for CartPole {
             theta + TAU * theta_dot,
             theta_dot + TAU * theta_acc,
         ];
-        self.elapsed += 1;
+        let truncated = self.clock.tick(self.config.max_episode_steps);
         self.write_obs(obs);
         let [x, _, theta, _] = self.state;
         let terminated = !(-X_THRESHOLD..=X_THRESHOLD).contains(&x)
             || !(-THETA_THRESHOLD..=THETA_THRESHOLD).contains(&theta);
-        let truncated = self.elapsed >= self.config.max_episode_steps;
         if terminated || truncated {
             self.running = false;
         }

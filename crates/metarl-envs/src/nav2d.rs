@@ -12,7 +12,7 @@ use metarl_core::env::{check_action, state};
 use metarl_core::rng::unit_f64;
 use metarl_core::task::TaskDistribution;
 use metarl_core::validate::{Validate, at_least, finite, non_negative, positive};
-use metarl_core::{ActionRef, Env, Error, Result, Rng, Space, StepInfo, Task};
+use metarl_core::{ActionRef, Env, Error, Result, Rng, Space, StepInfo, Task, TimeLimit};
 use serde::{Deserialize, Serialize};
 
 /// Settings of [`Nav2d`]; the defaults are the MAML paper's.
@@ -106,7 +106,7 @@ pub struct Nav2d {
     act_space: Space,
     goal: [f64; 2],
     pos: [f64; 2],
-    elapsed: usize,
+    clock: TimeLimit,
     running: bool,
 }
 
@@ -121,7 +121,7 @@ impl Nav2d {
             act_space: Space::uniform_box(2, -s, s),
             config,
             pos: [0.0; 2],
-            elapsed: 0,
+            clock: TimeLimit::default(),
             running: false,
         })
     }
@@ -193,7 +193,7 @@ impl Env for Nav2d {
         let s = (
             state::bits(&self.goal),
             state::bits(&self.pos),
-            self.elapsed,
+            self.clock.elapsed(),
             self.running,
         );
         state::encode("nav2d", &s)
@@ -204,7 +204,7 @@ impl Env for Nav2d {
             state::decode("nav2d", bytes)?;
         self.goal = state::from_bits("nav2d", "goal", &goal)?;
         self.pos = state::from_bits("nav2d", "pos", &pos)?;
-        self.elapsed = elapsed;
+        self.clock = TimeLimit::at(elapsed);
         self.running = running;
         Ok(())
     }
@@ -212,7 +212,7 @@ impl Env for Nav2d {
     // The start is deterministic (the origin), so the seed has nothing to choose.
     fn reset(&mut self, _seed: Option<u64>, obs: &mut [f32]) -> Result<()> {
         self.pos = [0.0; 2];
-        self.elapsed = 0;
+        self.clock.reset();
         self.running = true;
         obs[0] = 0.0;
         obs[1] = 0.0;
@@ -233,13 +233,12 @@ impl Env for Nav2d {
         for (p, &v) in self.pos.iter_mut().zip(a) {
             *p += f64::from(v).clamp(-s, s);
         }
-        self.elapsed += 1;
+        let truncated = self.clock.tick(self.config.max_episode_steps);
         obs[0] = self.pos[0] as f32;
         obs[1] = self.pos[1] as f32;
         let dist = self.distance();
         let success = dist <= self.config.success_radius;
         let terminated = success && self.config.terminate_at_goal;
-        let truncated = self.elapsed >= self.config.max_episode_steps;
         if terminated || truncated {
             self.running = false;
         }

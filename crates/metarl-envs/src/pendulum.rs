@@ -11,7 +11,7 @@
 use metarl_core::env::{check_action, state};
 use metarl_core::rng::unit_f64;
 use metarl_core::validate::{Validate, at_least, positive};
-use metarl_core::{ActionRef, Env, Error, Result, Rng, Space, StepInfo, rng_from};
+use metarl_core::{ActionRef, Env, Error, Result, Rng, Space, StepInfo, TimeLimit, rng_from};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 
@@ -75,7 +75,7 @@ pub struct Pendulum {
     rng: Rng,
     theta: f64,
     theta_dot: f64,
-    elapsed: usize,
+    clock: TimeLimit,
     // False before the first reset and after truncation: stepping then is an error rather
     // than a silent continuation past the time limit.
     running: bool,
@@ -103,7 +103,7 @@ impl Pendulum {
             rng: rng_from(0),
             theta: 0.0,
             theta_dot: 0.0,
-            elapsed: 0,
+            clock: TimeLimit::default(),
             running: false,
         })
     }
@@ -155,7 +155,7 @@ impl Env for Pendulum {
             &self.rng,
             self.theta.to_bits(),
             self.theta_dot.to_bits(),
-            self.elapsed,
+            self.clock.elapsed(),
             self.running,
         );
         state::encode("pendulum", &s)
@@ -167,7 +167,7 @@ impl Env for Pendulum {
         self.rng = rng;
         self.theta = f64::from_bits(theta);
         self.theta_dot = f64::from_bits(theta_dot);
-        self.elapsed = elapsed;
+        self.clock = TimeLimit::at(elapsed);
         self.running = running;
         Ok(())
     }
@@ -178,7 +178,7 @@ impl Env for Pendulum {
         }
         self.theta = -PI + 2.0 * PI * unit_f64(&mut self.rng);
         self.theta_dot = -1.0 + 2.0 * unit_f64(&mut self.rng);
-        self.elapsed = 0;
+        self.clock.reset();
         self.running = true;
         self.write_obs(obs);
         Ok(())
@@ -208,9 +208,8 @@ impl Env for Pendulum {
             self.theta_dot = (self.theta_dot + acc * h).clamp(-MAX_SPEED, MAX_SPEED);
             self.theta += self.theta_dot * h;
         }
-        self.elapsed += 1;
+        let truncated = self.clock.tick(self.config.max_episode_steps);
         self.write_obs(obs);
-        let truncated = self.elapsed >= self.config.max_episode_steps;
         if truncated {
             self.running = false;
         }

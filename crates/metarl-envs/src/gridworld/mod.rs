@@ -17,7 +17,7 @@ pub use world::{ACTION_ARROWS, ACTION_NAMES, BonusMode, GridParams, Gridworld, N
 use metarl_core::env::{check_action, state};
 use metarl_core::rng::{Rng, rng_from, unit_f64};
 use metarl_core::tabular::TabularMdp;
-use metarl_core::{ActionRef, Env, Error, Result, Space, StepInfo};
+use metarl_core::{ActionRef, Env, Error, Result, Space, StepInfo, TimeLimit};
 use serde::{Deserialize, Serialize};
 
 /// How [`GridworldEnv`] encodes its state as an observation.
@@ -38,7 +38,7 @@ pub struct GridworldEnv {
     obs_space: Space,
     act_space: Space,
     state: usize,
-    steps: u64,
+    clock: TimeLimit,
     rng: Rng,
 }
 
@@ -55,7 +55,7 @@ impl GridworldEnv {
             state: world.start(),
             world,
             encoding,
-            steps: 0,
+            clock: TimeLimit::default(),
             rng: rng_from(0),
         }
     }
@@ -101,7 +101,7 @@ impl Env for GridworldEnv {
             self.rng = rng_from(s);
         }
         self.state = self.world.start();
-        self.steps = 0;
+        self.clock.reset();
         self.encode(self.state, obs);
         Ok(())
     }
@@ -117,13 +117,13 @@ impl Env for GridworldEnv {
         }
         let o = *self.world.sample(self.state, a, unit_f64(&mut self.rng));
         self.state = o.next as usize;
-        self.steps += 1;
+        let truncated = self.clock.tick(self.world.params.max_steps as usize);
         self.encode(self.state, obs);
         let terminated = self.world.is_terminal(self.state);
         Ok(StepInfo {
             reward: o.reward,
             terminated,
-            truncated: !terminated && self.steps >= self.world.params.max_steps,
+            truncated,
             success: self.world.cell_type(self.state) == Cell::Goal,
             unstable: false,
         })
@@ -132,7 +132,10 @@ impl Env for GridworldEnv {
         Some(self.world.params.max_steps as usize)
     }
     fn save_state(&self) -> Result<Vec<u8>> {
-        state::encode(&self.world.name, &(&self.rng, self.state, self.steps))
+        state::encode(
+            &self.world.name,
+            &(&self.rng, self.state, self.clock.elapsed() as u64),
+        )
     }
     fn load_state(&mut self, bytes: &[u8]) -> Result<()> {
         let (rng, s, steps): (Rng, usize, u64) = state::decode(&self.world.name, bytes)?;
@@ -145,7 +148,7 @@ impl Env for GridworldEnv {
         }
         self.rng = rng;
         self.state = s;
-        self.steps = steps;
+        self.clock = TimeLimit::at(steps as usize);
         Ok(())
     }
 }
@@ -258,6 +261,26 @@ mod tests {
         assert!(last.terminated && last.success && last.reward == 1.0);
         assert!(env.step(ActionRef::Discrete(0), &mut obs).is_err());
         assert!(env.step(ActionRef::Discrete(7), &mut obs).is_err());
+    }
+
+    #[test]
+    fn reaching_the_goal_on_the_last_allowed_step_is_terminated_and_truncated() {
+        // Gymnasium's TimeLimit convention: both flags, and the episode counts as terminated.
+        let sc = scenario("classic").unwrap();
+        let mut params = sc.params.clone();
+        params.slip = 0.0;
+        params.max_steps = 5;
+        let world = Gridworld::new("classic", sc.map, params).unwrap();
+        let mut env = GridworldEnv::new(world, Encoding::Coords);
+        let mut obs = vec![0.0; 2];
+        env.reset(Some(1), &mut obs).unwrap();
+        let mut flags = Vec::new();
+        for a in [0, 0, 1, 1, 1] {
+            let info = env.step(ActionRef::Discrete(a), &mut obs).unwrap();
+            flags.push((info.terminated, info.truncated));
+        }
+        assert_eq!(flags.last(), Some(&(true, true)));
+        assert!(flags[..4].iter().all(|&f| f == (false, false)));
     }
 
     #[test]

@@ -6,7 +6,7 @@ use super::sim::{self, Built, Sim, SimState};
 use super::{ANT, CHEETAH};
 use metarl_core::env::{check_action, state};
 use metarl_core::rng::unit_f64;
-use metarl_core::{ActionRef, Env, Error, Result, Rng, Space, StepInfo, Task, rng_from};
+use metarl_core::{ActionRef, Env, Error, Result, Rng, Space, StepInfo, Task, TimeLimit, rng_from};
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
@@ -229,7 +229,7 @@ pub struct Locomotion {
     act_space: Space,
     rng: Rng,
     ctrl: Vec<f64>,
-    elapsed: usize,
+    clock: TimeLimit,
     running: bool,
     terms: [(&'static str, f64); 4],
     dt: f64,
@@ -265,7 +265,7 @@ impl Locomotion {
             act_space: Space::uniform_box(def.nu, -1.0, 1.0),
             rng: rng_from(0),
             ctrl: vec![0.0; def.nu],
-            elapsed: 0,
+            clock: TimeLimit::default(),
             running: false,
             terms: [
                 ("forward", 0.0),
@@ -470,6 +470,70 @@ impl Locomotion {
     }
 }
 
+impl Locomotion {
+    /// The step whose simulation went unstable: truncated whatever the clock says (the clock
+    /// still counts the step), reward 0, a finite observation and a line on stderr.
+    fn unstable_step(&mut self, problem: &str, obs: &mut [f32]) -> StepInfo {
+        eprintln!(
+            "[metarl] {}: simulation unstable at step {} ({problem}); episode truncated",
+            self.name(),
+            self.clock.elapsed() + 1
+        );
+        self.clock.tick(self.config.max_episode_steps);
+        self.running = false;
+        for t in &mut self.terms {
+            t.1 = 0.0;
+        }
+        self.write_obs(obs);
+        StepInfo {
+            reward: 0.0,
+            terminated: false,
+            truncated: true,
+            success: false,
+            unstable: true,
+        }
+    }
+
+    /// The reward of the step that moved the root from `before` (recorded by term in
+    /// `self.terms`) and whether the body became unhealthy (terminated).
+    fn reward_after(&mut self, before: [f64; 2]) -> (f64, bool) {
+        let after = self.root_xy();
+        let vx = (after[0] - before[0]) / self.dt;
+        let ctrl_cost = self.ctrl_cost_weight() * self.ctrl.iter().map(|u| u * u).sum::<f64>();
+        let first = match &self.task {
+            Task::Velocity { target } => -(vx - target).abs(),
+            Task::Direction { value } => value * vx,
+            Task::Goal { position } => {
+                -((after[0] - position[0]).abs() + (after[1] - position[1]).abs())
+            }
+            _ => vx,
+        };
+        let mut terminated = false;
+        let (contact_cost, healthy) = match self.kind.body {
+            BodyKind::HalfCheetah => (0.0, 0.0),
+            BodyKind::Ant => {
+                let c: f64 = self.sim.data.cfrc_ext()[1..]
+                    .iter()
+                    .flatten()
+                    .map(|f| f.clamp(-1.0, 1.0).powi(2))
+                    .sum();
+                let h = self.healthy();
+                terminated = self.config.terminate_when_unhealthy && !h;
+                (
+                    ANT_CONTACT_COST_WEIGHT * c,
+                    if h { ANT_HEALTHY_REWARD } else { 0.0 },
+                )
+            }
+        };
+        self.terms[0].1 = first;
+        self.terms[1].1 = -ctrl_cost;
+        self.terms[2].1 = -contact_cost;
+        self.terms[3].1 = healthy;
+        let reward = first - ctrl_cost - contact_cost + healthy;
+        (reward, terminated)
+    }
+}
+
 impl Env for Locomotion {
     fn name(&self) -> &str {
         self.kind.name()
@@ -573,7 +637,7 @@ impl Env for Locomotion {
             .collect();
         self.sim.reset_to(&qpos, &qvel);
         self.sim.data.rne_post_constraint();
-        self.elapsed = 0;
+        self.clock.reset();
         self.running = true;
         for t in &mut self.terms {
             t.1 = 0.0;
@@ -602,60 +666,10 @@ impl Env for Locomotion {
         let before = self.root_xy();
         let contact_forces = self.kind.body == BodyKind::Ant;
         if let Some(problem) = self.sim.advance(&self.ctrl, contact_forces) {
-            eprintln!(
-                "[metarl] {}: simulation unstable at step {} ({problem}); episode truncated",
-                self.name(),
-                self.elapsed + 1
-            );
-            self.elapsed += 1;
-            self.running = false;
-            for t in &mut self.terms {
-                t.1 = 0.0;
-            }
-            self.write_obs(obs);
-            return Ok(StepInfo {
-                reward: 0.0,
-                terminated: false,
-                truncated: true,
-                success: false,
-                unstable: true,
-            });
+            return Ok(self.unstable_step(&problem, obs));
         }
-        let after = self.root_xy();
-        let vx = (after[0] - before[0]) / self.dt;
-        let ctrl_cost = self.ctrl_cost_weight() * self.ctrl.iter().map(|u| u * u).sum::<f64>();
-        let first = match &self.task {
-            Task::Velocity { target } => -(vx - target).abs(),
-            Task::Direction { value } => value * vx,
-            Task::Goal { position } => {
-                -((after[0] - position[0]).abs() + (after[1] - position[1]).abs())
-            }
-            _ => vx,
-        };
-        let mut terminated = false;
-        let (contact_cost, healthy) = match self.kind.body {
-            BodyKind::HalfCheetah => (0.0, 0.0),
-            BodyKind::Ant => {
-                let c: f64 = self.sim.data.cfrc_ext()[1..]
-                    .iter()
-                    .flatten()
-                    .map(|f| f.clamp(-1.0, 1.0).powi(2))
-                    .sum();
-                let h = self.healthy();
-                terminated = self.config.terminate_when_unhealthy && !h;
-                (
-                    ANT_CONTACT_COST_WEIGHT * c,
-                    if h { ANT_HEALTHY_REWARD } else { 0.0 },
-                )
-            }
-        };
-        self.terms[0].1 = first;
-        self.terms[1].1 = -ctrl_cost;
-        self.terms[2].1 = -contact_cost;
-        self.terms[3].1 = healthy;
-        let reward = first - ctrl_cost - contact_cost + healthy;
-        self.elapsed += 1;
-        let truncated = !terminated && self.elapsed >= self.config.max_episode_steps;
+        let (reward, terminated) = self.reward_after(before);
+        let truncated = self.clock.tick(self.config.max_episode_steps);
         if terminated || truncated {
             self.running = false;
         }
@@ -674,7 +688,7 @@ impl Env for Locomotion {
             sim: self.sim.save(),
             rng: self.rng.clone(),
             task: self.task.clone(),
-            elapsed: self.elapsed,
+            elapsed: self.clock.elapsed(),
             running: self.running,
             terms: self.terms.iter().map(|t| t.1.to_bits()).collect(),
         };
@@ -686,7 +700,7 @@ impl Env for Locomotion {
         self.set_task(&s.task)?;
         self.sim.load(self.kind.name(), &s.sim)?;
         self.rng = s.rng;
-        self.elapsed = s.elapsed;
+        self.clock = TimeLimit::at(s.elapsed);
         self.running = s.running;
         for (t, b) in self.terms.iter_mut().zip(&s.terms) {
             t.1 = f64::from_bits(*b);

@@ -9,7 +9,7 @@ use super::tasks::{self, SPAWN_MAX, SPAWN_MIN, TRAIN_TARGETS};
 use metarl_core::env::{check_action, state};
 use metarl_core::rng::{rng_from, unit_f64};
 use metarl_core::validate::Validate;
-use metarl_core::{ActionRef, Env, Error, Result, Rng, Space, StepInfo, Task};
+use metarl_core::{ActionRef, Env, Error, Result, Rng, Space, StepInfo, Task, TimeLimit};
 
 /// Why an action was illegal.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -99,7 +99,7 @@ pub(crate) struct Core {
     pub(crate) rng: Rng,
     pub(crate) target: Vec3,
     distractors: [Vec3; MAX_DISTRACTORS],
-    steps: usize,
+    clock: TimeLimit,
     done: bool,
     terms: Terms,
     pub(crate) illegal: Option<Illegal>,
@@ -116,7 +116,7 @@ impl Core {
             rng: rng_from(0),
             target: TRAIN_TARGETS[0],
             distractors: [[0.0; 3]; MAX_DISTRACTORS],
-            steps: 0,
+            clock: TimeLimit::default(),
             done: false,
             terms: Terms::default(),
             illegal: None,
@@ -134,7 +134,7 @@ impl Core {
             rng: self.rng.clone(),
             target: state::bits(&self.target),
             distractors: self.distractors.iter().map(|d| state::bits(d)).collect(),
-            steps: self.steps,
+            steps: self.clock.elapsed(),
             done: self.done,
             terms: state::bits(&[
                 self.terms.distance,
@@ -162,7 +162,7 @@ impl Core {
         self.rng = s.rng;
         self.target = target;
         self.distractors = distractors;
-        self.steps = s.steps;
+        self.clock = TimeLimit::at(s.steps);
         self.done = s.done;
         self.terms = Terms {
             distance,
@@ -178,7 +178,7 @@ impl Core {
         if let Some(s) = seed {
             self.rng = rng_from(s);
         }
-        self.steps = 0;
+        self.clock.reset();
         self.done = false;
         self.terms = Terms::default();
         self.illegal = None;
@@ -245,7 +245,7 @@ impl Core {
     /// Applies the reward and termination rules after the move (or the refusal to move).
     pub(crate) fn finish_step(&mut self, tip: &Vec3, illegal: Option<Illegal>) -> StepInfo {
         let c = &self.config;
-        self.steps += 1;
+        let truncated = self.clock.tick(c.max_episode_steps);
         self.illegal = illegal;
         let d = kinematics::distance(*tip, self.target);
         let mut terms = Terms {
@@ -269,7 +269,6 @@ impl Core {
             terminated = true;
             terms.success_bonus = c.success_bonus;
         }
-        let truncated = !terminated && self.steps >= c.max_episode_steps;
         self.done = terminated || truncated;
         self.terms = terms;
         StepInfo {
@@ -341,7 +340,7 @@ impl Core {
     }
 
     pub(crate) fn steps(&self) -> usize {
-        self.steps
+        self.clock.elapsed()
     }
 
     pub(crate) fn name(&self) -> &'static str {
