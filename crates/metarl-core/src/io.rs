@@ -1,32 +1,109 @@
-//! File writing that never leaves a half-written file behind.
+//! File writing that never leaves a half-written file, or a stray temporary, behind.
+//!
+//! Every file metarl writes (configs, summaries, checkpoints, CSVs, pictures) goes through
+//! [`AtomicFile`]: the bytes go to a temporary with a unique name in the target's own folder
+//! (so the final rename stays on one file system), are flushed to disk, and the temporary is
+//! renamed over the target, after which the folder itself is synced so the rename survives a
+//! power cut. A crash at any point leaves the old file or the new one, never a mixture; a
+//! failed or abandoned write deletes its temporary; two writers of one path never share a
+//! temporary (the later rename wins, whole).
 
 use crate::{Error, Result};
 use std::io::Write;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
-/// Writes `bytes` to `path` atomically: the data goes to a temporary file in the same folder,
-/// is flushed to disk, and is renamed over `path`. A crash at any point leaves either the old
-/// file or the new one, never a mixture.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let dir = path
-        .parent()
+/// A file being written in place of `path`; nothing is visible at `path` until
+/// [`AtomicFile::commit`]. Dropping it uncommitted deletes the temporary.
+#[derive(Debug)]
+pub struct AtomicFile {
+    tmp: tempfile::NamedTempFile,
+    path: PathBuf,
+}
+
+impl AtomicFile {
+    /// Starts writing a replacement for `path`, creating its folder if needed.
+    pub fn create(path: &Path) -> Result<Self> {
+        let dir = parent_dir(path);
+        std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+        let name = path
+            .file_name()
+            .ok_or_else(|| Error::Usage(format!("not a file path: {}", path.display())))?;
+        let mut builder = tempfile::Builder::new();
+        let prefix = format!(".{}.", name.to_string_lossy());
+        builder.prefix(&prefix).suffix(".tmp");
+        // A plain `File::create` would give 0o666 less the umask; tempfile's default is 0o600,
+        // which would make run folders unreadable to collaborators.
+        #[cfg(unix)]
+        {
+            use std::os::unix::fs::PermissionsExt;
+            builder.permissions(std::fs::Permissions::from_mode(0o666));
+        }
+        let tmp = builder.tempfile_in(dir).map_err(|e| Error::io(dir, e))?;
+        Ok(AtomicFile {
+            tmp,
+            path: path.to_path_buf(),
+        })
+    }
+
+    /// The path the file will have once committed.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Flushes the data to disk, renames it over the target and syncs the folder.
+    pub fn commit(mut self) -> Result<()> {
+        let tmp_path = self.tmp.path().to_path_buf();
+        self.tmp.flush().map_err(|e| Error::io(&tmp_path, e))?;
+        self.tmp
+            .as_file()
+            .sync_all()
+            .map_err(|e| Error::io(&tmp_path, e))?;
+        // On failure `persist` hands the temporary back; dropping it deletes it.
+        self.tmp
+            .persist(&self.path)
+            .map_err(|e| Error::io(&self.path, e.error))?;
+        sync_dir(parent_dir(&self.path));
+        Ok(())
+    }
+}
+
+impl Write for AtomicFile {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        self.tmp.write(buf)
+    }
+
+    fn write_all(&mut self, buf: &[u8]) -> std::io::Result<()> {
+        self.tmp.write_all(buf)
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.tmp.flush()
+    }
+}
+
+/// The folder a file path lives in (`.` for a bare name).
+fn parent_dir(path: &Path) -> &Path {
+    path.parent()
         .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
-    let name = path
-        .file_name()
-        .ok_or_else(|| Error::Usage(format!("not a file path: {}", path.display())))?;
-    let tmp = dir.join(format!(
-        ".{}.tmp-{}",
-        name.to_string_lossy(),
-        std::process::id()
-    ));
-    let mut f = std::fs::File::create(&tmp).map_err(|e| Error::io(&tmp, e))?;
-    f.write_all(bytes).map_err(|e| Error::io(&tmp, e))?;
-    f.sync_all().map_err(|e| Error::io(&tmp, e))?;
-    drop(f);
-    std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))?;
-    Ok(())
+        .unwrap_or(Path::new("."))
+}
+
+/// Makes a rename in `dir` durable. Best effort: some file systems refuse to sync a folder,
+/// and the data itself is already on disk by then.
+fn sync_dir(dir: &Path) {
+    #[cfg(unix)]
+    if let Ok(d) = std::fs::File::open(dir) {
+        let _ = d.sync_all();
+    }
+    #[cfg(not(unix))]
+    let _ = dir;
+}
+
+/// Writes `bytes` to `path` atomically ([`AtomicFile`]).
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let mut f = AtomicFile::create(path)?;
+    f.write_all(bytes).map_err(|e| Error::io(path, e))?;
+    f.commit()
 }
 
 /// [`write_atomic`] for text.
@@ -48,18 +125,76 @@ pub fn read_to_string(path: &Path) -> Result<String> {
 mod tests {
     use super::*;
 
+    fn scratch(tag: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("metarl-io-{tag}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        dir
+    }
+
+    fn names(dir: &Path) -> Vec<String> {
+        let mut n: Vec<_> = std::fs::read_dir(dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        n.sort();
+        n
+    }
+
     #[test]
     fn atomic_write_replaces_and_leaves_no_temp() {
-        let dir = std::env::temp_dir().join(format!("metarl-io-{}", std::process::id()));
+        let dir = scratch("replace");
         let p = dir.join("a.txt");
         write_atomic_str(&p, "one").unwrap();
         write_atomic_str(&p, "two").unwrap();
         assert_eq!(read_to_string(&p).unwrap(), "two");
-        let names: Vec<_> = std::fs::read_dir(&dir)
-            .unwrap()
-            .map(|e| e.unwrap().file_name())
-            .collect();
-        assert_eq!(names.len(), 1, "temp files left behind: {names:?}");
+        assert_eq!(names(&dir), ["a.txt"], "temp files left behind");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn an_abandoned_or_failed_write_leaves_the_old_file_and_no_temp() {
+        let dir = scratch("fail");
+        let p = dir.join("b.txt");
+        write_atomic_str(&p, "old").unwrap();
+        let mut f = AtomicFile::create(&p).unwrap();
+        f.write_all(b"half").unwrap();
+        drop(f);
+        assert_eq!(read_to_string(&p).unwrap(), "old");
+        assert_eq!(names(&dir), ["b.txt"]);
+        // The rename fails: the target is a non-empty folder.
+        let q = dir.join("sub");
+        std::fs::create_dir_all(q.join("x")).unwrap();
+        assert!(write_atomic_str(&q, "new").is_err());
+        assert_eq!(names(&dir), ["b.txt", "sub"]);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn two_writers_of_one_path_use_different_temporaries() {
+        let dir = scratch("two");
+        let p = dir.join("c.txt");
+        let mut a = AtomicFile::create(&p).unwrap();
+        let mut b = AtomicFile::create(&p).unwrap();
+        a.write_all(b"from a").unwrap();
+        b.write_all(b"from b").unwrap();
+        a.commit().unwrap();
+        b.commit().unwrap();
+        assert_eq!(read_to_string(&p).unwrap(), "from b");
+        assert_eq!(names(&dir), ["c.txt"]);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[cfg(unix)]
+    #[test]
+    fn committed_files_are_readable_by_others_as_plain_files_are() {
+        use std::os::unix::fs::PermissionsExt;
+        let dir = scratch("mode");
+        let atomic = dir.join("atomic");
+        write_atomic_str(&atomic, "x").unwrap();
+        let plain = dir.join("plain");
+        std::fs::write(&plain, "x").unwrap();
+        let mode = |p: &Path| std::fs::metadata(p).unwrap().permissions().mode() & 0o777;
+        assert_eq!(mode(&atomic), mode(&plain));
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

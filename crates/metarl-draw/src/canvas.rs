@@ -2,8 +2,8 @@
 //! PNG or as frames of an animated GIF. Drawing in palette indices means GIF frames need no
 //! colour quantisation and every picture uses exactly the colours of the legend.
 
+use metarl_core::io::AtomicFile;
 use metarl_core::{Error, Result};
-use std::fs::File;
 use std::io::BufWriter;
 use std::path::Path;
 
@@ -283,10 +283,10 @@ impl Canvas {
     }
 }
 
-/// Writes canvases as the frames of a looping GIF (to a temporary file, renamed when done).
+/// Writes canvases as the frames of a looping GIF (into an [`AtomicFile`], committed when done:
+/// an unfinished GIF never appears at the path, and a failed one leaves no temporary).
 pub struct GifWriter {
-    encoder: gif::Encoder<BufWriter<File>>,
-    tmp: std::path::PathBuf,
+    encoder: gif::Encoder<BufWriter<AtomicFile>>,
     path: std::path::PathBuf,
     width: usize,
     height: usize,
@@ -296,11 +296,7 @@ impl GifWriter {
     /// Starts a GIF of the given size.
     pub fn create(path: &Path, width: usize, height: usize) -> Result<Self> {
         let gif_err = |e: gif::EncodingError| Error::Other(format!("GIF {}: {e}", path.display()));
-        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
-        }
-        let tmp = path.with_extension(format!("gif.tmp-{}", std::process::id()));
-        let file = File::create(&tmp).map_err(|e| Error::io(&tmp, e))?;
+        let file = AtomicFile::create(path)?;
         let mut encoder = gif::Encoder::new(
             BufWriter::new(file),
             width as u16,
@@ -311,7 +307,6 @@ impl GifWriter {
         encoder.set_repeat(gif::Repeat::Infinite).map_err(gif_err)?;
         Ok(GifWriter {
             encoder,
-            tmp,
             path: path.to_path_buf(),
             width,
             height,
@@ -339,16 +334,12 @@ impl GifWriter {
 
     /// Finishes the file and moves it into place.
     pub fn finish(self) -> Result<()> {
-        let GifWriter {
-            encoder, tmp, path, ..
-        } = self;
-        let inner = encoder.into_inner().map_err(|e| Error::io(&tmp, e))?;
+        let GifWriter { encoder, path, .. } = self;
+        let inner = encoder.into_inner().map_err(|e| Error::io(&path, e))?;
         let file = inner
             .into_inner()
-            .map_err(|e| Error::io(&tmp, e.into_error()))?;
-        file.sync_all().map_err(|e| Error::io(&tmp, e))?;
-        drop(file);
-        std::fs::rename(&tmp, &path).map_err(|e| Error::io(&path, e))
+            .map_err(|e| Error::io(&path, e.into_error()))?;
+        file.commit()
     }
 }
 

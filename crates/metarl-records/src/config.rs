@@ -115,6 +115,8 @@ fn kind(v: &Value) -> &'static str {
 fn show(v: &Value) -> String {
     match v {
         Value::Table(_) => "a table".into(),
+        // As a user writes it (`1e30`), not as thirty-one digits.
+        Value::Float(f) if f.abs() >= 1e16 => format!("{f:e}"),
         other => other.to_string(),
     }
 }
@@ -159,8 +161,21 @@ fn merge(
             | (Value::String(_), Value::String(_))
             | (Value::Boolean(_), Value::Boolean(_))
             | (Value::Array(_), Value::Array(_)) => *slot = v.clone(),
-            (Value::Integer(_), Value::Float(f)) if f.fract() == 0.0 && f.is_finite() => {
-                *slot = Value::Integer(*f as i64)
+            // `1e6` for an integer key is a million; `1e30` or `1.5` is refused, never
+            // saturated or rounded (an `as` cast would turn 1e30 into i64::MAX silently).
+            (Value::Integer(_), Value::Float(f)) if whole_i64(*f).is_some() => {
+                *slot = Value::Integer(whole_i64(*f).unwrap_or_default())
+            }
+            (Value::Integer(_), Value::Float(f)) => {
+                return Err(Error::invalid(
+                    format!("{key} (in {source})"),
+                    show(v),
+                    if f.is_finite() && f.fract() == 0.0 {
+                        "an integer from -2^63 to 2^63 - 1".to_string()
+                    } else {
+                        "an integer".to_string()
+                    },
+                ));
             }
             (b, o) => {
                 return Err(Error::invalid(
@@ -172,6 +187,12 @@ fn merge(
         }
     }
     Ok(())
+}
+
+/// `f` as an `i64` when it is a whole number inside `i64`'s range (2^63 itself is not).
+fn whole_i64(f: f64) -> Option<i64> {
+    const LIMIT: f64 = 9_223_372_036_854_775_808.0; // 2^63, exactly representable
+    (f.is_finite() && f.fract() == 0.0 && (-LIMIT..LIMIT).contains(&f)).then_some(f as i64)
 }
 
 fn leaves(t: &Table, prefix: &str, out: &mut Vec<(String, Value)>) {
@@ -393,5 +414,35 @@ mod tests {
             "invalid value for `episodes`: -1 (allowed: an integer >= 0)"
         );
         assert!(with(&["novalue"]).is_err());
+    }
+
+    #[test]
+    fn a_float_for_an_integer_key_must_be_a_whole_number_in_range() {
+        assert_eq!(with(&["episodes=1e6"]).unwrap().episodes, 1_000_000);
+        assert_eq!(with(&["episodes=3.0"]).unwrap().episodes, 3);
+        // Once saturated to i64::MAX (a run that never ends); now refused like 2**70 is.
+        for (expr, value, allowed) in [
+            ("episodes=1e30", "1e30", "an integer from"),
+            ("episodes=9.3e18", "9.3e18", "an integer from"),
+            ("episodes=1.5", "1.5", "an integer"),
+            ("episodes=nan", "nan", "an integer"),
+            ("episodes=inf", "inf", "an integer"),
+        ] {
+            let e = with(&[expr]).unwrap_err();
+            let msg = e.to_string();
+            assert!(
+                msg.contains("episodes (in --set)") && msg.contains(value) && msg.contains(allowed),
+                "{expr}: {msg}"
+            );
+            assert_eq!(e.exit_code(), 2, "{expr}");
+        }
+        // The same in a TOML layer.
+        let table: Table = "episodes = 1e30".parse().unwrap();
+        let layer = Layer {
+            source: "cfg.toml".into(),
+            table,
+        };
+        let msg = resolve(&defaults(), &[layer]).unwrap_err().to_string();
+        assert!(msg.contains("episodes (in cfg.toml)"), "{msg}");
     }
 }
