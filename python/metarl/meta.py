@@ -127,7 +127,7 @@ def is_meta_config(config: Any, set: Sequence[str] = ()) -> bool:
         try:
             with open(config, "rb") as f:
                 study = tomllib.load(f).get("study")
-        except (OSError, tomllib.TOMLDecodeError):
+        except (OSError, ValueError):  # TOMLDecodeError and UnicodeDecodeError are ValueErrors
             return False  # the Rust side reports the file's problem with the CLI's message
     for s in set:
         k, _, v = s.partition("=")

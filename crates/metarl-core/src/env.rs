@@ -187,9 +187,10 @@ pub fn check_action(space: &Space, action: ActionRef<'_>) -> Result<()> {
         (Space::Box { low, .. }, ActionRef::Continuous(x)) => {
             if x.len() != low.len() {
                 return Err(Error::InvalidAction(format!(
-                    "length {} (expected {}): {x:?}",
+                    "length {} (expected {}): {}",
                     x.len(),
-                    low.len()
+                    low.len(),
+                    crate::error::preview(x)
                 )));
             }
             if let Some(i) = x.iter().position(|v| !v.is_finite()) {

@@ -93,7 +93,7 @@ impl Error {
     ) -> Self {
         Error::InvalidValue {
             key: key.into(),
-            value: value.to_string(),
+            value: clip(value.to_string()),
             allowed: allowed.into(),
         }
     }
@@ -104,5 +104,53 @@ impl Error {
             path: path.into(),
             source,
         }
+    }
+}
+
+/// The most characters of a user's input an error message repeats.
+pub const ECHO_LIMIT: usize = 200;
+
+/// `text` cut to [`ECHO_LIMIT`] characters, saying how long it was: an error about a
+/// ten-million-element action must not itself be 50 MB.
+pub fn clip(text: String) -> String {
+    let total = text.chars().count();
+    if total <= ECHO_LIMIT {
+        return text;
+    }
+    let head: String = text.chars().take(ECHO_LIMIT).collect();
+    format!("{head}... ({total} characters in all)")
+}
+
+/// The first few of `values` as `[a, b, c, ... (n values)]`, for messages about long inputs.
+pub fn preview<T: std::fmt::Debug>(values: &[T]) -> String {
+    const SHOWN: usize = 8;
+    if values.len() <= SHOWN {
+        return format!("{values:?}");
+    }
+    let head: Vec<String> = values[..SHOWN].iter().map(|v| format!("{v:?}")).collect();
+    format!("[{}, ... ({} values)]", head.join(", "), values.len())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn long_inputs_are_not_echoed_whole() {
+        let e = Error::invalid("x", "7".repeat(10_000_000), "short");
+        let msg = e.to_string();
+        assert!(msg.len() < 400, "{} bytes", msg.len());
+        assert!(msg.contains("(10000000 characters in all)"), "{msg}");
+        assert_eq!(
+            Error::invalid("x", "short", "y").to_string(),
+            "invalid value for `x`: short (allowed: y)"
+        );
+        assert_eq!(preview(&[1, 2]), "[1, 2]");
+        let long: Vec<f32> = vec![0.5; 10_000_000];
+        let p = preview(&long);
+        assert!(
+            p.ends_with("... (10000000 values)]") && p.len() < 100,
+            "{p}"
+        );
     }
 }

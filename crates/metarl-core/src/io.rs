@@ -111,6 +111,40 @@ pub fn write_atomic_str(path: &Path, text: &str) -> Result<()> {
     write_atomic(path, text.as_bytes())
 }
 
+/// Reads a text file the user named (a config, a map, a task list): every failure is a usage
+/// error (exit code 2) naming the file and the problem in words (missing, a folder, not UTF-8,
+/// larger than `max_bytes`), never an operating-system error code or a decoder's internals.
+pub fn read_input_text(path: &Path, what: &str, max_bytes: u64) -> Result<String> {
+    let shown = path.display();
+    let meta = std::fs::metadata(path).map_err(|e| {
+        Error::Usage(match e.kind() {
+            std::io::ErrorKind::NotFound => format!("{what} {shown}: no such file"),
+            std::io::ErrorKind::PermissionDenied => format!("{what} {shown}: permission denied"),
+            _ => format!("{what} {shown}: cannot be read ({e})"),
+        })
+    })?;
+    if meta.is_dir() {
+        return Err(Error::Usage(format!(
+            "{what} {shown}: is a folder, not a file"
+        )));
+    }
+    if meta.len() > max_bytes {
+        return Err(Error::Usage(format!(
+            "{what} {shown}: {} bytes, more than the {max_bytes} a {what} may have",
+            meta.len()
+        )));
+    }
+    let bytes = std::fs::read(path)
+        .map_err(|e| Error::Usage(format!("{what} {shown}: cannot be read ({e})")))?;
+    String::from_utf8(bytes).map_err(|e| Error::Parse {
+        path: path.to_path_buf(),
+        what: format!(
+            "not UTF-8 text (the first bad byte is at offset {}); {what}s are plain text",
+            e.utf8_error().valid_up_to()
+        ),
+    })
+}
+
 /// Reads a whole file, naming the path in the error.
 pub fn read(path: &Path) -> Result<Vec<u8>> {
     std::fs::read(path).map_err(|e| Error::io(path, e))
@@ -181,6 +215,38 @@ mod tests {
         b.commit().unwrap();
         assert_eq!(read_to_string(&p).unwrap(), "from b");
         assert_eq!(names(&dir), ["c.txt"]);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn unreadable_input_files_are_usage_errors_naming_the_file() {
+        let dir = scratch("input");
+        std::fs::create_dir_all(&dir).unwrap();
+        let cases: Vec<(PathBuf, &str)> = vec![
+            (dir.join("missing.toml"), "no such file"),
+            (dir.clone(), "is a folder"),
+            (
+                dir.join("bin.toml"),
+                "not UTF-8 text (the first bad byte is at offset 2)",
+            ),
+            (dir.join("big.toml"), "17 bytes, more than the 16"),
+        ];
+        std::fs::write(dir.join("bin.toml"), b"a=\xff\xfe").unwrap();
+        std::fs::write(dir.join("big.toml"), "x".repeat(17)).unwrap();
+        for (path, says) in cases {
+            let e = read_input_text(&path, "config", 16).unwrap_err();
+            let msg = e.to_string();
+            assert!(
+                msg.contains(&*path.to_string_lossy()) && msg.contains(says),
+                "{msg}"
+            );
+            assert_eq!(e.exit_code(), 2, "{msg}");
+        }
+        std::fs::write(dir.join("ok.toml"), "a = 1").unwrap();
+        assert_eq!(
+            read_input_text(&dir.join("ok.toml"), "config", 16).unwrap(),
+            "a = 1"
+        );
         std::fs::remove_dir_all(&dir).unwrap();
     }
 

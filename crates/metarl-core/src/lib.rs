@@ -9,6 +9,7 @@ pub mod checksum;
 pub mod env;
 pub mod error;
 pub mod io;
+pub mod limits;
 pub mod rng;
 pub mod space;
 pub mod stats;

@@ -5,7 +5,7 @@
 //! random stream on auto-reset; episode statistics and errors are gathered in env order. No
 //! result depends on the number of threads or on scheduling.
 
-use crate::env::{ActionRef, Env};
+use crate::env::{ActionRef, Env, check_action};
 use crate::{Error, Result, Space, Task, derive_seed};
 use serde::{Deserialize, Serialize};
 use std::sync::Mutex;
@@ -189,12 +189,9 @@ impl<E: Env> VecEnv<E> {
     /// Wraps `envs` (at least one; all with the same spaces), stepped over `threads` threads
     /// (at least 1; more threads than copies are not used).
     pub fn new(envs: Vec<E>, threads: usize) -> Result<Self> {
-        let first = envs
-            .first()
-            .ok_or_else(|| Error::invalid("num_envs", 0, "at least 1 environment"))?;
-        if threads == 0 {
-            return Err(Error::invalid("threads", 0, "an integer >= 1"));
-        }
+        crate::limits::in_range("num_envs", envs.len(), 1, crate::limits::MAX_ENV_COPIES)?;
+        crate::limits::in_range("threads", threads, 1, crate::limits::MAX_THREADS)?;
+        let first = &envs[0];
         let observation_space = first.observation_space().clone();
         let action_space = first.action_space().clone();
         for (i, e) in envs.iter().enumerate().skip(1) {
@@ -244,6 +241,8 @@ impl<E: Env> VecEnv<E> {
 
     /// Builds `n` copies with `make(i)` and wraps them as [`VecEnv::new`] does.
     pub fn from_fn(n: usize, threads: usize, make: impl FnMut(usize) -> Result<E>) -> Result<Self> {
+        // Checked before the copies are built: a billion of them would exhaust memory first.
+        crate::limits::in_range("num_envs", n, 1, crate::limits::MAX_ENV_COPIES)?;
         let envs = (0..n).map(make).collect::<Result<Vec<_>>>()?;
         Self::new(envs, threads)
     }
@@ -336,8 +335,10 @@ impl<E: Env> VecEnv<E> {
     /// Steps every copy with its action. Copies whose episode ends are reset (continuing their
     /// own random streams) and their statistics queued for [`VecEnv::drain_episodes`].
     ///
-    /// An error from any copy is returned (the lowest copy index wins); the batch is then in an
-    /// unknown state and [`VecEnv::reset`] must be called before stepping again.
+    /// Actions outside the action space (wrong length, NaN, index out of range) are refused
+    /// before any copy steps, leaving the batch as it was. An error from a copy's own step is
+    /// returned (the lowest copy index wins); the batch is then in an unknown state and
+    /// [`VecEnv::reset`] must be called before stepping again.
     pub fn step(&mut self, actions: Actions<'_>) -> Result<()> {
         if self.needs_reset {
             return Err(Error::Usage(
@@ -363,6 +364,16 @@ impl<E: Env> VecEnv<E> {
                 };
                 return Err(Error::InvalidAction(format!("got {got}, expected {want}")));
             }
+        }
+        // Every action is checked before any copy moves: a bad one (NaN, out of range) is
+        // refused with the batch untouched, so stepping can go on as with a single env.
+        for i in 0..n {
+            let action = match actions {
+                Actions::Discrete(a) => ActionRef::Discrete(a[i]),
+                Actions::Continuous(a) => ActionRef::Continuous(&a[i * ad..(i + 1) * ad]),
+            };
+            check_action(&self.action_space, action)
+                .map_err(|e| prefix_error(e, &format!("environment copy {i} (step)")))?;
         }
         let d = self.obs_dim;
         let f = move |i: usize, lane: &mut Lane<'_, E>| -> Result<()> {
@@ -908,6 +919,26 @@ mod tests {
     }
 
     #[test]
+    fn a_bad_action_is_refused_before_any_copy_steps_and_stepping_goes_on() {
+        let mut v = VecEnv::from_fn(3, 2, |_| Ok(Walk::new(100))).unwrap();
+        v.reset(4).unwrap();
+        let before = v.obs().to_vec();
+        let e = v
+            .step(Actions::Continuous(&[0.5, f32::NAN, 0.5]))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("copy 1") && e.contains("finite"), "{e}");
+        assert_eq!(v.obs(), &before[..], "no copy moved");
+        v.step(Actions::Continuous(&[0.5, 0.5, 0.5])).unwrap();
+        assert_eq!(v.obs_of(1), &[before[2] + 0.5, 1.0]);
+        // A wrong-length batch is refused the same way, and its message stays short.
+        let huge = vec![0.0f32; 1_000_001];
+        let e = v.step(Actions::Continuous(&huge)).unwrap_err().to_string();
+        assert!(e.len() < 300, "{e}");
+        v.step(Actions::Continuous(&[0.5, 0.5, 0.5])).unwrap();
+    }
+
+    #[test]
     fn termination_and_success_are_reported_per_copy_and_task() {
         let mut v = VecEnv::from_fn(2, 1, |_| Ok(Walk::new(100))).unwrap();
         v.set_tasks(&[
@@ -975,9 +1006,7 @@ mod tests {
             .unwrap_err();
         assert!(matches!(e, Error::InvalidAction(_)));
         assert!(e.to_string().contains("environment copy 1"), "{e}");
-        // After an env error the batch must be reset before it steps again.
-        assert!(v.step(Actions::Continuous(&[0.0; 3])).is_err());
-        v.reset(0).unwrap();
+        // A refused action leaves the batch as it was (issue 19: it used to need a reset).
         v.step(Actions::Continuous(&[0.0; 3])).unwrap();
     }
 

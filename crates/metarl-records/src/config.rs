@@ -32,7 +32,8 @@ impl Layer {
 
     /// Loads a TOML file as a layer.
     pub fn from_file(path: &Path) -> Result<Self> {
-        let text = metarl_core::io::read_to_string(path)?;
+        let text =
+            metarl_core::io::read_input_text(path, "config", metarl_core::limits::MAX_INPUT_BYTES)?;
         let table: Table = text.parse().map_err(|e: toml::de::Error| Error::Parse {
             path: path.to_path_buf(),
             what: format!("not valid TOML: {}", e.message()),

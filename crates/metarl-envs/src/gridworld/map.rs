@@ -13,6 +13,7 @@
 //! `P` pit (terminal, `pit_reward`), `B` bonus (not terminal; `bonus_reward` every time it is
 //! entered). Outside the grid is wall.
 
+use metarl_core::limits::MAX_MAP_CELLS;
 use metarl_core::{Error, Result};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -124,7 +125,7 @@ impl GridMap {
 
 /// Reads and parses a map file.
 pub fn load_map_file(path: &Path) -> Result<MapFile> {
-    let text = metarl_core::io::read_to_string(path)?;
+    let text = metarl_core::io::read_input_text(path, "map", metarl_core::limits::MAX_INPUT_BYTES)?;
     parse_map(&text, Some(path))
 }
 
@@ -139,6 +140,8 @@ pub fn parse_map(text: &str, path: Option<&Path>) -> Result<MapFile> {
     };
     let mut settings = Vec::new();
     let mut rows: Vec<(usize, Vec<Cell>)> = Vec::new();
+    // Counted while parsing, so an oversized map is refused before its tables are allocated.
+    let mut cells_so_far = 0usize;
     for (i, raw) in text.lines().enumerate() {
         let line_no = i + 1;
         // Comments start with ';' because '#' is a wall.
@@ -167,6 +170,13 @@ pub fn parse_map(text: &str, path: Option<&Path>) -> Result<MapFile> {
                     )));
                 }
             }
+        }
+        cells_so_far += row.len();
+        if cells_so_far > MAX_MAP_CELLS {
+            return Err(err(format!(
+                "line {line_no}: the map has more than {MAX_MAP_CELLS} cells (1000 x 1000), \
+                 the most a gridworld may have"
+            )));
         }
         rows.push((line_no, row));
     }
@@ -202,6 +212,21 @@ pub fn parse_map(text: &str, path: Option<&Path>) -> Result<MapFile> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_map_larger_than_a_million_cells_is_refused_while_parsing() {
+        let row = ".".repeat(1000);
+        let mut text = format!("S{}\n", &row[1..]);
+        for _ in 0..999 {
+            text.push_str(&row);
+            text.push('\n');
+        }
+        assert_eq!(parse_map(&text, None).unwrap().map.cells.len(), 1_000_000);
+        text.push_str(&row);
+        let e = parse_map(&text, None).unwrap_err();
+        assert!(e.to_string().contains("more than 1000000 cells"), "{e}");
+        assert_eq!(e.exit_code(), 2);
+    }
 
     #[test]
     fn parses_settings_comments_and_grid() {

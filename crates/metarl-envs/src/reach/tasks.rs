@@ -297,7 +297,8 @@ pub fn check_all_reachable(targets: &[Vec3], config: &ReachConfig) -> Result<()>
 /// Reads a list of targets from a file: `.toml` holds `targets = [[x, y, z], ...]`, `.json`
 /// holds `[[x, y, z], ...]` or `{"targets": [[x, y, z], ...]}` (world frame, m).
 pub fn load_targets(path: &Path) -> Result<Vec<Vec3>> {
-    let text = metarl_core::io::read_to_string(path)?;
+    let text =
+        metarl_core::io::read_input_text(path, "task file", metarl_core::limits::MAX_INPUT_BYTES)?;
     let ext = path
         .extension()
         .and_then(|e| e.to_str())
