@@ -170,6 +170,8 @@ def train(
                 f"config: expected a dict or the path of a TOML file, got {type(config).__name__}"
             )
         cfg = os.fspath(config)
+        if os.path.isdir(cfg):
+            raise IsADirectoryError(f"{cfg}: is a folder, not a config file")
         if not os.path.isfile(cfg):
             raise FileNotFoundError(f"{cfg}: no such config file")
     from . import meta

@@ -69,13 +69,17 @@ def _number_list(key: str, value: Any) -> list[float]:
     if isinstance(value, (bool, np.bool_)):
         raise TypeError(f"invalid type for `{key}`: bool (allowed: a number or a list of numbers)")
     if isinstance(value, (int, float, np.integer, np.floating)):
-        return [float(value)]
-    try:
-        out = [float(v) for v in value]
-    except TypeError:
-        raise TypeError(
-            f"invalid type for `{key}`: {type(value).__name__} (allowed: a number or a list of numbers)"
-        ) from None
+        out = [float(value)]
+    else:
+        try:
+            out = [float(v) for v in value]
+        except (TypeError, ValueError):
+            raise TypeError(
+                f"invalid type for `{key}`: {type(value).__name__} (allowed: a number or a list of numbers)"
+            ) from None
+    bad = [v for v in out if not np.isfinite(v)]
+    if bad:
+        raise ValueError(f"invalid value for `{key}`: {bad[0]} (allowed: finite numbers)")
     return out
 
 
@@ -92,7 +96,14 @@ def task_from_options(options: dict[str, Any]) -> dict[str, Any] | None:
     value = options.pop(key)
     if key == "task":
         if isinstance(value, str):
-            value = json.loads(value)
+            try:
+                value = json.loads(value)
+            except ValueError:
+                shown = value if len(value) <= 200 else value[:200] + "..."
+                raise ValueError(
+                    f"invalid value for `task`: {shown!r} (allowed: a dict like "
+                    "{'kind': 'goal', 'position': [x, y, z]}, or its JSON text)"
+                ) from None
         if not isinstance(value, dict):
             raise TypeError(f"invalid type for `task`: {type(value).__name__} (allowed: a dict like {{'kind': 'goal', 'position': [x, y, z]}})")
         return value

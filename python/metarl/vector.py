@@ -24,6 +24,7 @@ from gymnasium.vector.utils import batch_space
 from . import _core
 from .envs import (
     RENDER_MODES,
+    _Closed,
     TASK_OPTIONS,
     box_action_bytes,
     check_render_mode,
@@ -48,9 +49,15 @@ class MetarlVectorEnv(VectorEnv):
         render_mode: str | None = None,
         **options: Any,
     ):
-        for key, v in (("num_envs", num_envs), ("threads", threads)):
+        for key, v, most in (
+            ("num_envs", num_envs, _core.MAX_ENV_COPIES),
+            ("threads", threads, _core.MAX_THREADS),
+        ):
+            allowed = f"an integer from 1 to {most}"
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
-                raise TypeError(f"invalid type for `{key}`: {type(v).__name__} (allowed: an integer >= 1)")
+                raise TypeError(f"invalid type for `{key}`: {type(v).__name__} (allowed: {allowed})")
+            if not 1 <= v <= most:
+                raise ValueError(f"invalid value for `{key}`: {v} (allowed: {allowed})")
         check_render_mode(render_mode)
         options = dict(options)
         task = task_from_options(options)
@@ -132,4 +139,4 @@ class MetarlVectorEnv(VectorEnv):
         return tuple(frame_array(self._env.render(i)) for i in range(self.num_envs))
 
     def close_extras(self, **kwargs: Any) -> None:
-        self._env = None
+        self._env = _Closed(self.name)

@@ -51,9 +51,12 @@ pub fn evaluate_policy(
     max_steps: usize,
     mut act: impl FnMut(&[f32]) -> Result<ActionBatch>,
 ) -> Result<EvalStats> {
-    if episodes == 0 {
-        return Err(Error::invalid("episodes", 0, "at least 1"));
-    }
+    metarl_core::limits::in_range(
+        "episodes",
+        episodes as u64,
+        1,
+        metarl_core::limits::MAX_EPISODES,
+    )?;
     let mut obs = vec![0.0f32; env.observation_space().flat_dim()];
     let mut returns = Vec::with_capacity(episodes);
     let (mut successes, mut lengths) = (0usize, 0usize);

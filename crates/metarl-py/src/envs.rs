@@ -189,8 +189,7 @@ impl PyEnv {
 
     /// Switches the MDP to a task given as JSON (`{"kind": "goal", "position": [...]}`, ...).
     fn set_task(&self, task_json: &str) -> PyResult<()> {
-        let task: Task = serde_json::from_str(task_json)
-            .map_err(|e| PyValueError::new_err(format!("invalid task {task_json}: {e}")))?;
+        let task = parse_task(task_json)?;
         lock(&self.env).set_task(&task).py()
     }
 
@@ -315,8 +314,7 @@ impl PyVecEnv {
     /// Switches copy `i` (or every copy, for `None`) to a task given as JSON.
     #[pyo3(signature = (task_json, index=None))]
     fn set_task(&self, task_json: &str, index: Option<usize>) -> PyResult<()> {
-        let task: Task = serde_json::from_str(task_json)
-            .map_err(|e| PyValueError::new_err(format!("invalid task {task_json}: {e}")))?;
+        let task = parse_task(task_json)?;
         let mut env = lock(&self.env);
         match index {
             Some(i) => env.set_task(i, &task).py(),
@@ -420,4 +418,19 @@ impl PyVecEnv {
 enum Owned {
     Discrete(Vec<usize>),
     Continuous(Vec<f32>),
+}
+
+/// A task from the JSON the Python layer sends, with an error that says which task kinds exist
+/// instead of a JSON parser's position ("expected value at line 1 column 34").
+fn parse_task(task_json: &str) -> PyResult<Task> {
+    serde_json::from_str(task_json).map_err(|e| {
+        let why = e.to_string();
+        let why = why.rsplit_once(" at line ").map_or(why.as_str(), |(w, _)| w);
+        PyValueError::new_err(format!(
+            "invalid value for `task`: {} ({why}; allowed: {{\"kind\": \"goal\", \"position\": [...]}}, \
+             {{\"kind\": \"leg-scale\", \"scales\": [...]}}, {{\"kind\": \"velocity\", \"target\": v}}, \
+             {{\"kind\": \"direction\", \"value\": v}} or {{\"kind\": \"default\"}}, with finite numbers)",
+            metarl_core::error::clip(task_json.to_string())
+        ))
+    })
 }

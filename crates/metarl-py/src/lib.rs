@@ -29,6 +29,8 @@ mod runs;
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add("MUJOCO", cfg!(feature = "mujoco"))?;
+    m.add("MAX_ENV_COPIES", metarl_core::limits::MAX_ENV_COPIES)?;
+    m.add("MAX_THREADS", metarl_core::limits::MAX_THREADS)?;
     m.add_class::<envs::PyEnv>()?;
     m.add_class::<envs::PyVecEnv>()?;
     m.add_function(wrap_pyfunction!(envs::env_names, m)?)?;
