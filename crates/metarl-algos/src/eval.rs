@@ -2,7 +2,7 @@
 //! returns, success and length statistics.
 
 use metarl_core::vec_env::ActionBatch;
-use metarl_core::{ActionRef, Env, Error, Result, derive_seed};
+use metarl_core::{ActionRef, Env, Result, derive_seed};
 use serde::{Deserialize, Serialize};
 
 /// Results of evaluating a fixed policy.
