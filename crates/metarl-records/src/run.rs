@@ -3,7 +3,10 @@
 
 use metarl_core::{Error, Result};
 use serde::Serialize;
+use std::fs::{File, OpenOptions, TryLockError};
+use std::io::{Read, Seek, Write};
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::time::{SystemTime, UNIX_EPOCH};
 
 /// How a run is driven, for every kind of run and study: where its folder goes, how much it
@@ -56,11 +59,65 @@ impl RunOptions {
 /// (`tb/<method>-seed<seed>`), so `tensorboard --logdir DIR/tb` overlays them.
 pub const BOARD: &str = "tb";
 
-/// A run's folder.
+/// The lock file inside every run folder a process writes ([`RunLock`]).
+pub const LOCK: &str = ".lock";
+
+/// A run's folder. One made by [`RunDir::create`] or [`RunDir::open_exclusive`] holds the
+/// folder's [`RunLock`] for as long as it (or a clone) lives.
 #[derive(Clone, Debug)]
 pub struct RunDir {
     /// The folder.
     pub path: PathBuf,
+    lock: Option<Arc<RunLock>>,
+}
+
+/// An exclusive hold on a run folder: an operating-system lock on its [`LOCK`] file, so two
+/// processes never write one run (two `train --out SAME`, a `--resume` of a run still going).
+/// The kernel releases it when the process ends, however it ends, so `kill -9` never leaves a
+/// stale lock behind; the file itself stays (deleting it would race with the next taker).
+#[derive(Debug)]
+pub struct RunLock {
+    _file: File,
+}
+
+impl RunLock {
+    /// Takes the lock of `dir` (which must exist), or says which process holds it.
+    pub fn acquire(dir: &Path) -> Result<RunLock> {
+        let path = dir.join(LOCK);
+        let mut file = OpenOptions::new()
+            .create(true)
+            .truncate(false)
+            .read(true)
+            .write(true)
+            .open(&path)
+            .map_err(|e| Error::io(&path, e))?;
+        match file.try_lock() {
+            Ok(()) => {
+                // The holder's pid, for the message another process gets.
+                let pid = std::process::id().to_string();
+                let written = file
+                    .set_len(0)
+                    .and_then(|_| file.rewind())
+                    .and_then(|_| file.write_all(pid.as_bytes()));
+                written.map_err(|e| Error::io(&path, e))?;
+                Ok(RunLock { _file: file })
+            }
+            Err(TryLockError::WouldBlock) => {
+                let mut holder = String::new();
+                let _ = file.read_to_string(&mut holder);
+                let holder = match holder.trim() {
+                    "" => String::new(),
+                    pid => format!(" (pid {pid})"),
+                };
+                Err(Error::Usage(format!(
+                    "{} is in use by another metarl process{holder}: wait for it to finish or \
+                     stop it, or choose another folder",
+                    dir.display()
+                )))
+            }
+            Err(TryLockError::Error(e)) => Err(Error::io(&path, e)),
+        }
+    }
 }
 
 /// `YYYYMMDD-HHMMSS` in UTC for a Unix time.
@@ -87,16 +144,12 @@ pub fn utc_stamp(unix_secs: u64) -> String {
 
 impl RunDir {
     /// Creates `root/<study>/<stamp>` (with a `-2`, `-3`... suffix if taken), or exactly
-    /// `explicit` when given (which must not already hold a run).
+    /// `explicit` when given (which must not already hold a run), and takes its lock: a second
+    /// process creating the same folder gets an error and touches nothing.
     pub fn create(root: &Path, study: &str, explicit: Option<&Path>) -> Result<RunDir> {
         let path = match explicit {
             Some(p) => {
-                if p.join("config.toml").exists() {
-                    return Err(Error::Usage(format!(
-                        "{} already holds a run (config.toml exists); choose another --out or remove it",
-                        p.display()
-                    )));
-                }
+                std::fs::create_dir_all(p).map_err(|e| Error::io(p, e))?;
                 p.to_path_buf()
             }
             None => {
@@ -104,21 +157,43 @@ impl RunDir {
                     .duration_since(UNIX_EPOCH)
                     .map(|d| d.as_secs())
                     .unwrap_or(0);
-                let base = root.join(study).join(utc_stamp(secs));
+                let parent = root.join(study);
+                std::fs::create_dir_all(&parent).map_err(|e| Error::io(&parent, e))?;
+                let base = parent.join(utc_stamp(secs));
                 let mut candidate = base.clone();
                 let mut n = 2;
-                while candidate.exists() {
-                    candidate = PathBuf::from(format!("{}-{n}", base.display()));
-                    n += 1;
+                // `create_dir` fails on an existing folder, so two runs started in the same
+                // second claim different folders.
+                loop {
+                    match std::fs::create_dir(&candidate) {
+                        Ok(()) => break,
+                        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
+                            candidate = PathBuf::from(format!("{}-{n}", base.display()));
+                            n += 1;
+                        }
+                        Err(e) => return Err(Error::io(&candidate, e)),
+                    }
                 }
                 candidate
             }
         };
-        std::fs::create_dir_all(&path).map_err(|e| Error::io(&path, e))?;
-        Ok(RunDir { path })
+        let lock = RunLock::acquire(&path)?;
+        // Checked under the lock: a run that finished between our check and our lock would
+        // otherwise be overwritten.
+        if path.join("config.toml").exists() {
+            return Err(Error::Usage(format!(
+                "{} already holds a run (config.toml exists); choose another --out or remove it",
+                path.display()
+            )));
+        }
+        Ok(RunDir {
+            path,
+            lock: Some(Arc::new(lock)),
+        })
     }
 
-    /// Opens an existing run folder.
+    /// Opens an existing run folder to read it (status, evaluation, figures); takes no lock,
+    /// so it works while the run is going.
     pub fn open(path: &Path) -> Result<RunDir> {
         if !path.join("config.toml").is_file() {
             return Err(Error::Usage(format!(
@@ -128,7 +203,20 @@ impl RunDir {
         }
         Ok(RunDir {
             path: path.to_path_buf(),
+            lock: None,
         })
+    }
+
+    /// Opens an existing run folder to write to it (a resume) and takes its lock.
+    pub fn open_exclusive(path: &Path) -> Result<RunDir> {
+        let mut run = RunDir::open(path)?;
+        run.lock = Some(Arc::new(RunLock::acquire(path)?));
+        Ok(run)
+    }
+
+    /// Whether this handle holds the folder's lock.
+    pub fn is_exclusive(&self) -> bool {
+        self.lock.is_some()
     }
 
     /// A path inside the run folder.
@@ -206,6 +294,35 @@ mod tests {
         a.write_config(&serde_json::json!({"x": 1})).unwrap();
         assert!(RunDir::create(&root, "s", Some(&a.path)).is_err());
         assert!(RunDir::open(&a.path).is_ok());
+        std::fs::remove_dir_all(&root).unwrap();
+    }
+
+    #[test]
+    fn a_run_folder_has_one_writer_at_a_time() {
+        let root = std::env::temp_dir().join(format!("metarl-lock-{}", std::process::id()));
+        let out = root.join("one");
+        let a = RunDir::create(&root, "s", Some(&out)).unwrap();
+        assert!(a.is_exclusive());
+        // A second writer, even in this process (the lock belongs to the open file).
+        let e = RunDir::create(&root, "s", Some(&out)).unwrap_err();
+        let msg = e.to_string();
+        assert!(
+            msg.contains("in use by another metarl process")
+                && msg.contains(&format!("pid {}", std::process::id())),
+            "{msg}"
+        );
+        assert_eq!(e.exit_code(), 2);
+        a.write_config(&serde_json::json!({"x": 1})).unwrap();
+        assert!(RunDir::open_exclusive(&out).is_err());
+        // Readers need no lock.
+        assert!(!RunDir::open(&out).unwrap().is_exclusive());
+        drop(a);
+        let resumed = RunDir::open_exclusive(&out).unwrap();
+        assert!(resumed.is_exclusive());
+        drop(resumed);
+        // Once the writer is gone a new run still may not overwrite the finished one.
+        let e = RunDir::create(&root, "s", Some(&out)).unwrap_err();
+        assert!(e.to_string().contains("already holds a run"), "{e}");
         std::fs::remove_dir_all(&root).unwrap();
     }
 }
