@@ -40,8 +40,20 @@ pub(crate) fn non_finite(quantity: impl Into<String>, step: u64) -> metarl_core:
 /// `Ok` if every value of `xs` is finite; otherwise the [`non_finite`] error naming the first
 /// bad one (`what[i] (value x)`).
 pub(crate) fn check_finite(xs: &[f32], what: &str, step: u64) -> metarl_core::Result<()> {
-    match xs.iter().position(|x| !x.is_finite()) {
+    check_finite_as(xs, step, |i, x| format!("{what}[{i}] (value {x})"))
+}
+
+/// Like [`check_finite`] for `f32` or `f64` values, with the quantity named by `name(i, x)`
+/// from the index and value of the first bad entry: for batches whose entries are best named
+/// by what they belong to (an environment copy, a row of a rollout) rather than by a flat
+/// index. (Widening to `f64` keeps every value finite or not as it was.)
+pub(crate) fn check_finite_as<T: Copy + Into<f64>>(
+    xs: &[T],
+    step: u64,
+    name: impl FnOnce(usize, T) -> String,
+) -> metarl_core::Result<()> {
+    match xs.iter().position(|&x| !x.into().is_finite()) {
         None => Ok(()),
-        Some(i) => Err(non_finite(format!("{what}[{i}] (value {})", xs[i]), step)),
+        Some(i) => Err(non_finite(name(i, xs[i]), step)),
     }
 }

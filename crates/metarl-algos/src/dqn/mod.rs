@@ -116,6 +116,17 @@ fn argmax(row: &[f32]) -> usize {
     best
 }
 
+/// The learning rate at global step `step`: linear from `learning_rate` to 0 at
+/// `total_timesteps` with [`DqnConfig::anneal_lr`], else constant.
+fn learning_rate_at(config: &DqnConfig, step: u64) -> f64 {
+    if config.anneal_lr {
+        let frac = 1.0 - step as f64 / config.total_timesteps as f64;
+        config.learning_rate * frac.max(0.0)
+    } else {
+        config.learning_rate
+    }
+}
+
 /// The DQN learner: Q-network shape, online and target parameters, Adam, replay, counters.
 pub struct Dqn {
     config: DqnConfig,
@@ -351,22 +362,36 @@ impl Dqn {
             &[STREAM_SAMPLE, self.counters.updates],
         ));
         let b = self.config.batch_size;
+        self.replay.sample(&mut rng, b, &mut self.scratch.batch)?;
+        self.td_targets(step)?;
+        let (td_loss, q_sum) = self.td_loss();
+        if !td_loss.is_finite() {
+            return Err(non_finite("TD loss", step));
+        }
+        let grad_norm = self.gradient_step(step)?;
+        self.counters.updates += 1;
+        Ok(UpdateStats {
+            td_loss,
+            q_values: q_sum / b as f64,
+            grad_norm: f64::from(grad_norm),
+        })
+    }
+
+    /// The TD targets `y = r + gamma * (1 - terminated) * Q_target(s', a*)` of the sampled
+    /// batch into `s.targets`, with `a*` the target network's own argmax (DQN) or the online
+    /// network's (Double DQN).
+    fn td_targets(&mut self, step: u64) -> Result<()> {
+        let b = self.config.batch_size;
         let na = self.n_actions;
         let Dqn {
             config,
             net,
             online,
             target,
-            adam,
-            replay,
             scratch: s,
             ..
         } = self;
-        replay.sample(&mut rng, b, &mut s.batch)?;
         let gamma = config.gamma as f32;
-
-        // Targets y = r + gamma * (1 - terminated) * Q_target(s', a*), with a* the target's own
-        // argmax (DQN) or the online network's (Double DQN).
         s.next_actions.resize(b, 0);
         if config.double_q {
             let qn = net.forward(online, &s.batch.next_obs, &mut s.ws_next);
@@ -386,7 +411,23 @@ impl Dqn {
             };
             s.targets[i] = s.batch.rewards[i] + gamma * (1.0 - s.batch.terminated[i]) * next;
         }
+        Ok(())
+    }
 
+    /// The batch's mean TD loss (Huber or squared) of the taken actions' Q-values against
+    /// `s.targets`, and the sum of those Q-values; `dL/dQ` into `s.dout` (zero for the actions
+    /// not taken). The forward pass stays in the online workspace for
+    /// [`Dqn::gradient_step`].
+    fn td_loss(&mut self) -> (f64, f64) {
+        let b = self.config.batch_size;
+        let na = self.n_actions;
+        let Dqn {
+            config,
+            net,
+            online,
+            scratch: s,
+            ..
+        } = self;
         let q = net.forward(online, &s.batch.obs, &mut s.ws_online);
         s.dout.clear();
         s.dout.resize(b * na, 0.0);
@@ -406,10 +447,21 @@ impl Dqn {
             loss += f64::from(l);
             s.dout[i * na + a] = g * inv;
         }
-        loss /= b as f64;
-        if !loss.is_finite() {
-            return Err(non_finite("TD loss", step));
-        }
+        (loss / b as f64, q_sum)
+    }
+
+    /// Carries `s.dout` back through the online network, clips the gradient's global norm
+    /// (when `max_grad_norm > 0`) and takes the Adam step at the step's learning rate.
+    /// Returns the norm before clipping.
+    fn gradient_step(&mut self, step: u64) -> Result<f32> {
+        let Dqn {
+            config,
+            net,
+            online,
+            adam,
+            scratch: s,
+            ..
+        } = self;
         s.grad.clear();
         s.grad.resize(online.len(), 0.0);
         net.backward(online, &mut s.ws_online, &s.dout, &mut s.grad, None);
@@ -423,22 +475,11 @@ impl Dqn {
         }
         // A finite gradient can still overflow the parameters; checking after the step
         // catches that before the target network or replay ever see them.
-        let lr = if config.anneal_lr {
-            let frac = 1.0 - step as f64 / config.total_timesteps as f64;
-            config.learning_rate * frac.max(0.0)
-        } else {
-            config.learning_rate
-        };
-        adam.step_lr(online, &s.grad, lr as f32);
+        adam.step_lr(online, &s.grad, learning_rate_at(config, step) as f32);
         if let Some(i) = online.iter().position(|x| !x.is_finite()) {
             return Err(non_finite(format!("Q-network parameter {i}"), step));
         }
-        self.counters.updates += 1;
-        Ok(UpdateStats {
-            td_loss: loss,
-            q_values: q_sum / b as f64,
-            grad_norm: f64::from(grad_norm),
-        })
+        Ok(grad_norm)
     }
 
     /// One environment step of training: resets `env` if no episode is in progress (with

@@ -4,15 +4,21 @@
 //! early stop, global gradient-norm clipping, linear learning-rate annealing, observation
 //! normalisation and reward scaling kept by the learner.
 //!
-//! Separate policy and value MLPs, each one flat parameter vector ([`PpoParams`]); the
+//! Separate policy and value MLPs, each one flat parameter vector ([`PpoParams`]). The policy
+//! is a [`metarl_nn::MlpPolicy`] (network and action head, in its parameter layout: the
 //! Gaussian policy's state-independent log-std are the last `act_dim` entries of the policy
-//! vector. Box action spaces get a diagonal Gaussian (samples clipped into the box before they
-//! reach the environment, the log-probability is of the unclipped sample, as CleanRL's
-//! `ClipAction` wrapper does), discrete ones a categorical.
+//! vector). Box action spaces get a diagonal Gaussian (samples clipped into the box,
+//! [`ActionBounds`], before they reach the environment, the log-probability is of the
+//! unclipped sample, as CleanRL's `ClipAction` wrapper does), discrete ones a categorical.
+//!
+//! The code is in three parts: this module holds the learner's state, its construction, the
+//! update loop and checkpoints; `rollout` collects ([`Ppo::collect`]), `loss` computes one
+//! minibatch's loss and gradient.
 //!
 //! The learner is a value a meta-learner can drive: [`Ppo::collect`] a rollout from a
-//! [`VecEnv`], [`Ppo::update`] on it, or take [`Ppo::gradient`] without applying it (first-order
-//! MAML), and move parameters in and out with [`Ppo::params`] / [`Ppo::set_params`].
+//! [`VecEnv`](metarl_core::vec_env::VecEnv), [`Ppo::update`] on it, or take [`Ppo::gradient`]
+//! without applying it (first-order MAML), and move parameters in and out with
+//! [`Ppo::params`] / [`Ppo::set_params`].
 //!
 //! Determinism: the action noise of rollout `k` comes from `derive_seed(seed, [0, k])` and the
 //! minibatch shuffle of update `k` from `derive_seed(seed, [1, k])`; everything else is
@@ -27,21 +33,24 @@
 mod buffer;
 mod config;
 mod learner;
+mod loss;
+mod rollout;
 
 pub use buffer::RolloutBuffer;
 pub use config::PpoConfig;
 
 use crate::eval::EvalStats;
-use crate::non_finite;
+use crate::{check_finite_as, non_finite};
+use loss::{MbStats, Scratch};
 use metarl_core::rng::below;
 use metarl_core::stats::RunningStats;
 use metarl_core::validate::Validate;
-use metarl_core::vec_env::{ActionBatch, Actions, VecEnv};
+use metarl_core::vec_env::ActionBatch;
 use metarl_core::{Env, Error, Result, Rng, Space, derive_seed, rng_from};
 use metarl_nn::checkpoint::Checkpoint;
 use metarl_nn::init::{GAIN_HIDDEN, GAIN_POLICY_OUTPUT, GAIN_VALUE_OUTPUT};
 use metarl_nn::optim::{Adam, AdamConfig, LrSchedule, clip_grad_norm};
-use metarl_nn::{Activation, Categorical, DiagGaussian, Mlp, MlpWorkspace};
+use metarl_nn::{ActionHead, Activation, Categorical, DiagGaussian, Mlp, MlpPolicy};
 use serde::{Deserialize, Serialize};
 
 /// Random-stream coordinates under the learner's seed.
@@ -66,21 +75,28 @@ impl PpoParams {
     }
 }
 
-/// What kind of action distribution the policy has.
-#[derive(Clone, Debug, PartialEq)]
-pub enum PolicyHead {
-    /// Diagonal Gaussian over a box; samples are clipped into `[low, high]` (where finite)
-    /// before they are sent to the environment.
-    Gaussian {
-        /// The distribution.
-        head: DiagGaussian,
-        /// Lower bounds of the action box.
-        low: Vec<f32>,
-        /// Upper bounds of the action box.
-        high: Vec<f32>,
-    },
-    /// Categorical over `n` actions.
-    Categorical(Categorical),
+/// The action box a Gaussian policy's samples are clipped into before they reach the
+/// environment (the policy itself, [`MlpPolicy`], knows nothing of the box: the
+/// log-probability is of the unclipped sample).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ActionBounds {
+    /// Lower bounds of the action box.
+    pub low: Vec<f32>,
+    /// Upper bounds of the action box.
+    pub high: Vec<f32>,
+}
+
+impl ActionBounds {
+    /// Clips `actions` (rows of the box's dimension) into the box, into `out`:
+    /// `max(low)` then `min(high)`, so an infinite bound clips nothing.
+    fn clip_into(&self, actions: &[f32], out: &mut [f32]) {
+        let d = self.low.len();
+        for (row_o, row_a) in out.chunks_exact_mut(d).zip(actions.chunks_exact(d)) {
+            for (k, (o, &x)) in row_o.iter_mut().zip(row_a).enumerate() {
+                *o = x.max(self.low[k]).min(self.high[k]);
+            }
+        }
+    }
 }
 
 /// Statistics of one [`Ppo::update`], named as CleanRL logs them.
@@ -132,33 +148,15 @@ pub struct Counters {
     pub updates: u64,
 }
 
-/// Scratch buffers for a minibatch (not part of the learner's state).
-#[derive(Default)]
-struct Scratch {
-    ws_p: MlpWorkspace,
-    ws_v: MlpWorkspace,
-    obs: Vec<f32>,
-    act_f: Vec<f32>,
-    act_d: Vec<usize>,
-    old_logp: Vec<f32>,
-    adv: Vec<f32>,
-    ret: Vec<f32>,
-    old_v: Vec<f32>,
-    logp: Vec<f32>,
-    dlogp: Vec<f32>,
-    dout: Vec<f32>,
-    dv: Vec<f32>,
-    ent: Vec<f32>,
-    dent: Vec<f32>,
-}
-
 /// The PPO learner: networks, parameters, optimiser and normaliser state, counters.
 pub struct Ppo {
     config: PpoConfig,
     seed: u64,
     obs_dim: usize,
-    head: PolicyHead,
-    policy_net: Mlp,
+    /// The policy network and its action head; its parameters are [`PpoParams::policy`].
+    policy: MlpPolicy,
+    /// The box a Gaussian policy's samples are clipped into (empty for a categorical one).
+    bounds: ActionBounds,
     value_net: Mlp,
     params: PpoParams,
     adam_policy: Adam,
@@ -227,6 +225,71 @@ fn check_params(params: &PpoParams, policy: usize, value: usize) -> Result<()> {
     Ok(())
 }
 
+/// The policy (network, head and the action box) and the value network for these spaces:
+/// MLPs `obs_dim -> hidden -> out` with `out` the box's dimension (a diagonal Gaussian) or
+/// the number of actions (a categorical), and `1` for the value.
+fn networks(
+    config: &PpoConfig,
+    obs_dim: usize,
+    action_space: &Space,
+) -> Result<(MlpPolicy, ActionBounds, Mlp)> {
+    let (head, out_dim, bounds) = match action_space {
+        Space::Box { low, high } => {
+            let d = low.len();
+            if d == 0 {
+                return Err(Error::invalid(
+                    "action space",
+                    "an empty box",
+                    "at least 1 dimension",
+                ));
+            }
+            let bounds = ActionBounds {
+                low: low.clone(),
+                high: high.clone(),
+            };
+            (ActionHead::Gaussian(DiagGaussian::new(d)), d, bounds)
+        }
+        Space::Discrete { n } => (
+            ActionHead::Categorical(Categorical::new((*n).max(1))),
+            *n,
+            ActionBounds::default(),
+        ),
+    };
+    let act: Activation = config.activation.parse()?;
+    let widths = |out: usize| {
+        let mut w = vec![obs_dim];
+        w.extend_from_slice(&config.hidden);
+        w.push(out);
+        w
+    };
+    let policy_net = Mlp::new(&widths(out_dim), act)?;
+    let value_net = Mlp::new(&widths(1), act)?;
+    Ok((MlpPolicy::new(policy_net, head)?, bounds, value_net))
+}
+
+/// CleanRL's initialisation, from the stream `derive_seed(seed, [2])`: orthogonal weights
+/// (gains sqrt(2) hidden, 0.01 policy output, 1 value output) and zero biases, the policy's
+/// drawn before the value's from the one stream, and the log-std `init_log_std`.
+fn initial_params(config: &PpoConfig, policy: &MlpPolicy, value_net: &Mlp, seed: u64) -> PpoParams {
+    let mut rng = rng_from(derive_seed(seed, &[STREAM_INIT]));
+    let net = policy.net();
+    let np = net.num_params();
+    let mut policy_params = vec![0.0; policy.num_params()];
+    net.init_orthogonal(
+        &mut policy_params[..np],
+        GAIN_HIDDEN,
+        GAIN_POLICY_OUTPUT,
+        &mut rng,
+    );
+    policy_params[np..].fill(config.init_log_std as f32);
+    let mut value = value_net.zeros();
+    value_net.init_orthogonal(&mut value, GAIN_HIDDEN, GAIN_VALUE_OUTPUT, &mut rng);
+    PpoParams {
+        policy: policy_params,
+        value,
+    }
+}
+
 impl Ppo {
     /// A learner for the given spaces, networks initialised as CleanRL does (orthogonal,
     /// gains sqrt(2) / 0.01 policy output / 1 value output, zero biases, log-std
@@ -274,61 +337,13 @@ impl Ppo {
                 "at least 1",
             ));
         }
-        let (head, out_dim, extra) = match action_space {
-            Space::Box { low, high } => {
-                let d = low.len();
-                if d == 0 {
-                    return Err(Error::invalid(
-                        "action space",
-                        "an empty box",
-                        "at least 1 dimension",
-                    ));
-                }
-                (
-                    PolicyHead::Gaussian {
-                        head: DiagGaussian::new(d),
-                        low: low.clone(),
-                        high: high.clone(),
-                    },
-                    d,
-                    d,
-                )
-            }
-            Space::Discrete { n } => (
-                PolicyHead::Categorical(Categorical::new((*n).max(1))),
-                *n,
-                0,
-            ),
-        };
-        let act: Activation = config.activation.parse()?;
-        let widths = |out: usize| {
-            let mut w = vec![obs_dim];
-            w.extend_from_slice(&config.hidden);
-            w.push(out);
-            w
-        };
-        let policy_net = Mlp::new(&widths(out_dim), act)?;
-        let value_net = Mlp::new(&widths(1), act)?;
-        let np = policy_net.num_params();
-        let (policy, value) = match init {
+        let (policy, bounds, value_net) = networks(&config, obs_dim, action_space)?;
+        let params = match init {
             Some(p) => {
-                check_params(&p, np + extra, value_net.num_params())?;
-                (p.policy, p.value)
+                check_params(&p, policy.num_params(), value_net.num_params())?;
+                p
             }
-            None => {
-                let mut rng = rng_from(derive_seed(seed, &[STREAM_INIT]));
-                let mut policy = vec![0.0; np + extra];
-                policy_net.init_orthogonal(
-                    &mut policy[..np],
-                    GAIN_HIDDEN,
-                    GAIN_POLICY_OUTPUT,
-                    &mut rng,
-                );
-                policy[np..].fill(config.init_log_std as f32);
-                let mut value = value_net.zeros();
-                value_net.init_orthogonal(&mut value, GAIN_HIDDEN, GAIN_VALUE_OUTPUT, &mut rng);
-                (policy, value)
-            }
+            None => initial_params(&config, &policy, &value_net, seed),
         };
         let adam_cfg = AdamConfig {
             lr: config.learning_rate as f32,
@@ -336,8 +351,8 @@ impl Ppo {
             ..AdamConfig::default()
         };
         Ok(Ppo {
-            adam_policy: Adam::new(policy.len(), adam_cfg),
-            adam_value: Adam::new(value.len(), adam_cfg),
+            adam_policy: Adam::new(params.policy.len(), adam_cfg),
+            adam_value: Adam::new(params.value.len(), adam_cfg),
             lr_schedule: LrSchedule::Constant {
                 lr: config.learning_rate as f32,
             },
@@ -346,12 +361,12 @@ impl Ppo {
             disc_returns: Vec::new(),
             counters: Counters::default(),
             scratch: Scratch::default(),
-            params: PpoParams { policy, value },
+            params,
             config,
             seed,
             obs_dim,
-            head,
-            policy_net,
+            policy,
+            bounds,
             value_net,
         })
     }
@@ -371,15 +386,28 @@ impl Ppo {
         self.counters
     }
 
+    /// The policy: network and action head, its parameters [`PpoParams::policy`].
+    pub fn policy(&self) -> &MlpPolicy {
+        &self.policy
+    }
+
     /// The policy's action distribution.
-    pub fn head(&self) -> &PolicyHead {
-        &self.head
+    pub fn head(&self) -> ActionHead {
+        self.policy.head()
+    }
+
+    /// The box a Gaussian policy's samples are clipped into; `None` for a categorical policy.
+    pub fn action_bounds(&self) -> Option<&ActionBounds> {
+        match self.policy.head() {
+            ActionHead::Gaussian(_) => Some(&self.bounds),
+            ActionHead::Categorical(_) => None,
+        }
     }
 
     /// The policy MLP's shape (its parameters are the first `num_params` of
     /// [`PpoParams::policy`]).
     pub fn policy_net(&self) -> &Mlp {
-        &self.policy_net
+        self.policy.net()
     }
 
     /// The value MLP's shape.
@@ -460,267 +488,33 @@ impl Ppo {
         }
     }
 
+    /// `Ok` if the observations `raw` (rows of `d`, one per environment copy) are finite;
+    /// otherwise the error naming the first bad entry by its copy.
     fn check_obs(raw: &[f32], d: usize, step: u64, what: &str) -> Result<()> {
-        match raw.iter().position(|x| !x.is_finite()) {
-            None => Ok(()),
-            Some(p) => Err(non_finite(
-                format!(
-                    "{what}[{}] of environment copy {} (value {})",
-                    p % d,
-                    p / d,
-                    raw[p]
-                ),
-                step,
-            )),
-        }
-    }
-
-    /// Collects `steps` steps from every copy of `env` with the current (stochastic) policy,
-    /// then computes GAE. The first call resets `env` with `derive_seed(seed, [3])`; later calls
-    /// continue its episodes (call [`VecEnv::reset`] yourself to start fresh ones, e.g. after
-    /// switching tasks). Observation and return statistics are updated as the rollout goes.
-    pub fn collect<E: Env>(&mut self, env: &mut VecEnv<E>, steps: usize) -> Result<RolloutBuffer> {
-        if steps == 0 {
-            return Err(Error::invalid("rollout steps", 0, "at least 1"));
-        }
-        if env.obs_dim() != self.obs_dim || !self.action_space_matches(env.action_space()) {
-            return Err(Error::Usage(format!(
-                "the VecEnv's spaces ({}-D observations, {:?}) differ from the ones this PPO \
-                 learner was built for ({}-D observations)",
-                env.obs_dim(),
-                env.action_space(),
-                self.obs_dim
-            )));
-        }
-        let n = env.num_envs();
-        if self.disc_returns.len() != n {
-            self.disc_returns = vec![0.0; n];
-        }
-        if self.counters.rollouts == 0
-            && self.counters.global_step == 0
-            && env.pending_episodes() == 0
-        {
-            // A fresh learner on a fresh batch: nothing to continue. Resetting here (rather
-            // than asking the caller) keeps "same seed, same run" true by default.
-            env.reset(derive_seed(self.seed, &[STREAM_ENV_RESET]))?;
-        }
-        let d = self.obs_dim;
-        let rows = steps * n;
-        let mut rng = rng_from(derive_seed(
-            self.seed,
-            &[STREAM_ACTIONS, self.counters.rollouts],
-        ));
-        let continuous = matches!(self.head, PolicyHead::Gaussian { .. });
-        let ad = match &self.head {
-            PolicyHead::Gaussian { head, .. } => head.dim(),
-            PolicyHead::Categorical(_) => 1,
-        };
-        let mut obs = vec![0.0f32; rows * d];
-        let mut act_f = if continuous {
-            vec![0.0f32; rows * ad]
-        } else {
-            Vec::new()
-        };
-        let mut act_d = if continuous {
-            Vec::new()
-        } else {
-            vec![0usize; rows]
-        };
-        let mut logprobs = vec![0.0f32; rows];
-        let mut rewards = vec![0.0f32; rows];
-        let mut dones = vec![false; rows];
-        let mut values = vec![0.0f32; rows];
-        let mut env_act = vec![0.0f32; n * ad];
-        let mut idx_act = vec![0usize; n];
-        let mut final_rows: Vec<usize> = Vec::new();
-        let mut final_obs: Vec<f32> = Vec::new();
-        let mut episodes = Vec::new();
-        let np = self.policy_net.num_params();
-        let mut step = self.counters.global_step;
-        // Per-step buffers, allocated once per rollout rather than once per step.
-        let mut o = vec![0.0f32; n * d];
-        let mut scaled: Vec<f64> = Vec::with_capacity(n);
-        for t in 0..steps {
-            let r0 = t * n;
-            let raw = env.obs();
-            Self::check_obs(raw, d, step, "observation")?;
-            if self.config.norm_obs {
-                self.obs_stats.update_batch(raw);
-            }
-            self.normalize_into(raw, &mut o);
-            obs[r0 * d..(r0 + n) * d].copy_from_slice(&o);
-            let out =
-                self.policy_net
-                    .forward(&self.params.policy[..np], &o, &mut self.scratch.ws_p);
-            if let Some(p) = out.iter().position(|x| !x.is_finite()) {
-                return Err(non_finite(format!("policy output[{p}]"), step));
-            }
-            let lp = &mut logprobs[r0..r0 + n];
-            match &self.head {
-                PolicyHead::Gaussian { head, low, high } => {
-                    let log_std = &self.params.policy[np..];
-                    let a = &mut act_f[r0 * ad..(r0 + n) * ad];
-                    head.sample(out, log_std, &mut rng, a);
-                    head.log_prob(out, log_std, a, lp);
-                    for (row_e, row_a) in env_act.chunks_exact_mut(ad).zip(a.chunks_exact(ad)) {
-                        for (k, (e, &x)) in row_e.iter_mut().zip(row_a).enumerate() {
-                            *e = x.max(low[k]).min(high[k]);
-                        }
-                    }
-                }
-                PolicyHead::Categorical(c) => {
-                    let a = &mut idx_act[..];
-                    c.sample(out, &mut rng, a);
-                    c.log_prob(out, a, lp);
-                    act_d[r0..r0 + n].copy_from_slice(a);
-                }
-            }
-            // A finite network output can still give an infinite sample (a huge log-std).
-            if continuous {
-                let a = &act_f[r0 * ad..(r0 + n) * ad];
-                if let Some(p) = a.iter().position(|x| !x.is_finite()) {
-                    return Err(non_finite(
-                        format!("sampled action[{}] of environment copy {}", p % ad, p / ad),
-                        step,
-                    ));
-                }
-            }
-            if let Some(i) = logprobs[r0..r0 + n].iter().position(|x| !x.is_finite()) {
-                return Err(non_finite(
-                    format!("action log-probability of environment copy {i}"),
-                    step,
-                ));
-            }
-            let v = self
-                .value_net
-                .forward(&self.params.value, &o, &mut self.scratch.ws_v);
-            if let Some(p) = v.iter().position(|x| !x.is_finite()) {
-                return Err(non_finite(
-                    format!("value estimate of environment copy {p}"),
-                    step,
-                ));
-            }
-            values[r0..r0 + n].copy_from_slice(v);
-            if continuous {
-                env.step(Actions::Continuous(&env_act))?;
-            } else {
-                env.step(Actions::Discrete(&idx_act))?;
-            }
-            step += n as u64;
-            self.counters.global_step = step;
-            // Rewards: check, scale (running std of the discounted return), bootstrap
-            // truncated episodes from the value of their final observation.
-            let raw_r = env.rewards();
-            if let Some(i) = raw_r.iter().position(|x| !x.is_finite()) {
-                return Err(non_finite(
-                    format!("reward of environment copy {i} ({})", raw_r[i]),
-                    step,
-                ));
-            }
-            scaled.clear();
-            scaled.extend_from_slice(raw_r);
-            if self.config.norm_reward {
-                let g = self.config.gamma;
-                for (dr, &r) in self.disc_returns.iter_mut().zip(raw_r) {
-                    *dr = *dr * g + r;
-                }
-                self.ret_stats.update_batch(&self.disc_returns);
-                let s = (self.ret_stats.var[0] + 1e-8).sqrt();
-                let c = self.config.reward_clip;
-                for r in &mut scaled {
-                    *r = (*r / s).clamp(-c, c);
-                }
-            }
-            final_rows.clear();
-            final_obs.clear();
-            let (term, trunc) = (env.terminated(), env.truncated());
-            for i in 0..n {
-                let done = term[i] || trunc[i];
-                dones[r0 + i] = done;
-                if done {
-                    self.disc_returns[i] = 0.0;
-                }
-                if trunc[i] && !term[i] {
-                    if let Some(f) = env.final_obs(i) {
-                        final_rows.push(i);
-                        final_obs.extend_from_slice(f);
-                    }
-                }
-            }
-            if !final_rows.is_empty() {
-                Self::check_obs(&final_obs, d, step, "final observation")?;
-                let mut fo = vec![0.0f32; final_obs.len()];
-                self.normalize_into(&final_obs, &mut fo);
-                let fv = self
-                    .value_net
-                    .forward(&self.params.value, &fo, &mut self.scratch.ws_v);
-                if let Some(p) = fv.iter().position(|x| !x.is_finite()) {
-                    return Err(non_finite(
-                        format!("value of the final observation of copy {}", final_rows[p]),
-                        step,
-                    ));
-                }
-                let g = self.config.gamma;
-                for (&i, &v) in final_rows.iter().zip(fv) {
-                    scaled[i] += g * f64::from(v);
-                }
-            }
-            for (dst, &r) in rewards[r0..r0 + n].iter_mut().zip(&scaled) {
-                *dst = r as f32;
-            }
-            episodes.extend(env.drain_episodes());
-        }
-        let raw = env.obs();
-        Self::check_obs(raw, d, step, "observation")?;
-        self.normalize_into(raw, &mut o);
-        let next_values = self
-            .value_net
-            .forward(&self.params.value, &o, &mut self.scratch.ws_v)
-            .to_vec();
-        if next_values.iter().any(|x| !x.is_finite()) {
-            return Err(non_finite("value estimate of the next observation", step));
-        }
-        self.counters.rollouts += 1;
-        let mut buf = RolloutBuffer {
-            num_steps: steps,
-            num_envs: n,
-            obs_dim: d,
-            obs,
-            actions: if continuous {
-                ActionBatch::Continuous(act_f)
-            } else {
-                ActionBatch::Discrete(act_d)
-            },
-            logprobs,
-            rewards,
-            dones,
-            values,
-            advantages: Vec::new(),
-            returns: Vec::new(),
-            episodes,
-            global_step: step,
-        };
-        buf.compute_gae(&next_values, self.config.gamma, self.config.gae_lambda);
-        Ok(buf)
+        check_finite_as(raw, step, |p, x| {
+            format!(
+                "{what}[{}] of environment copy {} (value {x})",
+                p % d,
+                p / d
+            )
+        })
     }
 
     fn action_space_matches(&self, space: &Space) -> bool {
-        match (&self.head, space) {
-            (PolicyHead::Gaussian { low, high, .. }, Space::Box { low: l, high: h }) => {
-                low == l && high == h
+        match (self.policy.head(), space) {
+            (ActionHead::Gaussian(_), Space::Box { low, high }) => {
+                self.bounds.low == *low && self.bounds.high == *high
             }
-            (PolicyHead::Categorical(c), Space::Discrete { n }) => c.classes() == (*n).max(1),
+            (ActionHead::Categorical(c), Space::Discrete { n }) => c.classes() == (*n).max(1),
             _ => false,
         }
     }
 
     fn check_buffer(&self, buf: &RolloutBuffer) -> Result<()> {
         let rows = buf.len();
-        let ok_actions = match (&buf.actions, &self.head) {
-            (ActionBatch::Continuous(a), PolicyHead::Gaussian { head, .. }) => {
-                a.len() == rows * head.dim()
-            }
-            (ActionBatch::Discrete(a), PolicyHead::Categorical(_)) => a.len() == rows,
+        let ok_actions = match (&buf.actions, self.policy.head()) {
+            (ActionBatch::Continuous(a), ActionHead::Gaussian(g)) => a.len() == rows * g.dim(),
+            (ActionBatch::Discrete(a), ActionHead::Categorical(_)) => a.len() == rows,
             _ => false,
         };
         if rows == 0
@@ -741,154 +535,6 @@ impl Ppo {
             ));
         }
         Ok(())
-    }
-
-    /// Accumulates the gradient of the PPO loss over the rows `idx` of `buf` into `gp`/`gv`
-    /// (which must be zeroed by the caller) and returns the loss terms (per-minibatch means).
-    fn minibatch_grad(
-        &mut self,
-        buf: &RolloutBuffer,
-        idx: &[usize],
-        gp: &mut [f32],
-        gv: &mut [f32],
-    ) -> MbStats {
-        let m = idx.len();
-        let mf = m as f32;
-        let d = self.obs_dim;
-        let cfg = &self.config;
-        let clip = cfg.clip_coef as f32;
-        let s = &mut self.scratch;
-        s.obs.clear();
-        s.old_logp.clear();
-        s.adv.clear();
-        s.ret.clear();
-        s.old_v.clear();
-        for &r in idx {
-            s.obs.extend_from_slice(&buf.obs[r * d..(r + 1) * d]);
-            s.old_logp.push(buf.logprobs[r]);
-            s.adv.push(buf.advantages[r]);
-            s.ret.push(buf.returns[r]);
-            s.old_v.push(buf.values[r]);
-        }
-        if cfg.norm_adv && m > 1 {
-            let mean = s.adv.iter().map(|&a| f64::from(a)).sum::<f64>() / m as f64;
-            let var = s
-                .adv
-                .iter()
-                .map(|&a| (f64::from(a) - mean).powi(2))
-                .sum::<f64>()
-                / (m - 1) as f64;
-            let sd = var.sqrt() + 1e-8;
-            for a in &mut s.adv {
-                *a = ((f64::from(*a) - mean) / sd) as f32;
-            }
-        }
-        let np = self.policy_net.num_params();
-        let (pp, extra) = self.params.policy.split_at(np);
-        let (gpm, gextra) = gp.split_at_mut(np);
-        let out = self.policy_net.forward(pp, &s.obs, &mut s.ws_p);
-        s.logp.resize(m, 0.0);
-        s.dlogp.resize(m, 0.0);
-        s.dout.clear();
-        s.dout.resize(out.len(), 0.0);
-        let entropy = match &self.head {
-            PolicyHead::Gaussian { head, .. } => {
-                let ad = head.dim();
-                s.act_f.clear();
-                if let ActionBatch::Continuous(a) = &buf.actions {
-                    for &r in idx {
-                        s.act_f.extend_from_slice(&a[r * ad..(r + 1) * ad]);
-                    }
-                }
-                head.log_prob(out, extra, &s.act_f, &mut s.logp);
-                f64::from(head.entropy(extra))
-            }
-            PolicyHead::Categorical(c) => {
-                s.act_d.clear();
-                if let ActionBatch::Discrete(a) = &buf.actions {
-                    s.act_d.extend(idx.iter().map(|&r| a[r]));
-                }
-                c.log_prob(out, &s.act_d, &mut s.logp);
-                s.ent.resize(m, 0.0);
-                c.entropy(out, &mut s.ent);
-                s.ent.iter().map(|&e| f64::from(e)).sum::<f64>() / m as f64
-            }
-        };
-        let mut st = MbStats {
-            entropy,
-            ..MbStats::default()
-        };
-        for i in 0..m {
-            let logratio = s.logp[i] - s.old_logp[i];
-            let ratio = logratio.exp();
-            let a = s.adv[i];
-            let l1 = -a * ratio;
-            let l2 = -a * ratio.clamp(1.0 - clip, 1.0 + clip);
-            st.pg_loss += f64::from(l1.max(l2));
-            // The max picks the unclipped term unless clipping made the loss larger; only
-            // then does the sample stop contributing gradient.
-            s.dlogp[i] = if l1 >= l2 { -a * ratio / mf } else { 0.0 };
-            st.old_kl += f64::from(-logratio);
-            st.kl += f64::from((ratio - 1.0) - logratio);
-            if (ratio - 1.0).abs() > clip {
-                st.clipfrac += 1.0;
-            }
-        }
-        let ent = cfg.ent_coef as f32;
-        match &self.head {
-            PolicyHead::Gaussian { head, .. } => {
-                head.log_prob_backward(out, extra, &s.act_f, &s.dlogp, &mut s.dout, gextra);
-                head.entropy_backward(-ent, gextra);
-            }
-            PolicyHead::Categorical(c) => {
-                c.log_prob_backward(out, &s.act_d, &s.dlogp, &mut s.dout);
-                if ent != 0.0 {
-                    s.dent.clear();
-                    s.dent.resize(m, -ent / mf);
-                    c.entropy_backward(out, &s.dent, &mut s.dout);
-                }
-            }
-        }
-        self.policy_net
-            .backward(pp, &mut s.ws_p, &s.dout, gpm, None);
-
-        let v = self
-            .value_net
-            .forward(&self.params.value, &s.obs, &mut s.ws_v);
-        s.dv.resize(m, 0.0);
-        let vf = cfg.vf_coef as f32;
-        for (i, &vi) in v.iter().enumerate().take(m) {
-            let (r, ov) = (s.ret[i], s.old_v[i]);
-            let e1 = vi - r;
-            let l1 = e1 * e1;
-            let (loss, grad) = if cfg.clip_vloss {
-                let dvi = vi - ov;
-                let vc = ov + dvi.clamp(-clip, clip);
-                let e2 = vc - r;
-                let l2 = e2 * e2;
-                if l1 >= l2 {
-                    (l1, e1)
-                } else if dvi.abs() < clip {
-                    (l2, e2)
-                } else {
-                    (l2, 0.0)
-                }
-            } else {
-                (l1, e1)
-            };
-            st.v_loss += 0.5 * f64::from(loss);
-            s.dv[i] = vf * grad / mf;
-        }
-        self.value_net
-            .backward(&self.params.value, &mut s.ws_v, &s.dv, gv, None);
-        let mfd = m as f64;
-        st.pg_loss /= mfd;
-        st.v_loss /= mfd;
-        st.old_kl /= mfd;
-        st.kl /= mfd;
-        st.clipfrac /= mfd;
-        st.loss = st.pg_loss - cfg.ent_coef * st.entropy + cfg.vf_coef * st.v_loss;
-        st
     }
 
     /// Several epochs of shuffled minibatch steps on `buf` (collected by this learner with the
@@ -1031,21 +677,19 @@ impl Ppo {
         Self::check_obs(raw_obs, d, self.counters.global_step, "observation")?;
         let mut o = vec![0.0f32; raw_obs.len()];
         self.normalize_into(raw_obs, &mut o);
-        let np = self.policy_net.num_params();
-        let out = self
-            .policy_net
-            .forward(&self.params.policy[..np], &o, &mut self.scratch.ws_p);
-        Ok(match &self.head {
-            PolicyHead::Gaussian { head, low, high } => {
-                let ad = head.dim();
-                ActionBatch::Continuous(
-                    out.iter()
-                        .enumerate()
-                        .map(|(j, &m)| m.max(low[j % ad]).min(high[j % ad]))
-                        .collect(),
-                )
+        let net = self.policy.net();
+        let out = net.forward(
+            &self.params.policy[..net.num_params()],
+            &o,
+            &mut self.scratch.ws_p,
+        );
+        Ok(match self.policy.head() {
+            ActionHead::Gaussian(_) => {
+                let mut a = vec![0.0; out.len()];
+                self.bounds.clip_into(out, &mut a);
+                ActionBatch::Continuous(a)
             }
-            PolicyHead::Categorical(c) => ActionBatch::Discrete(
+            ActionHead::Categorical(c) => ActionBatch::Discrete(
                 out.chunks_exact(c.classes())
                     .map(|row| {
                         row.iter()
@@ -1113,30 +757,6 @@ impl Ppo {
         ppo.ret_stats = stats_from_bits(&st.ret_stats, 1)?;
         ppo.disc_returns = st.disc_returns.iter().map(|b| f64::from_bits(*b)).collect();
         Ok(ppo)
-    }
-}
-
-/// Per-minibatch loss terms.
-#[derive(Clone, Copy, Debug, Default)]
-struct MbStats {
-    loss: f64,
-    pg_loss: f64,
-    v_loss: f64,
-    entropy: f64,
-    old_kl: f64,
-    kl: f64,
-    clipfrac: f64,
-}
-
-impl MbStats {
-    fn add(&mut self, o: &MbStats) {
-        self.loss += o.loss;
-        self.pg_loss += o.pg_loss;
-        self.v_loss += o.v_loss;
-        self.entropy += o.entropy;
-        self.old_kl += o.old_kl;
-        self.kl += o.kl;
-        self.clipfrac += o.clipfrac;
     }
 }
 

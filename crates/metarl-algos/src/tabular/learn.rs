@@ -460,15 +460,11 @@ impl TabularLearner {
         mdp: &M,
         ep: &mut EpisodeCursor,
     ) -> (Update, Option<EpisodeStats>) {
-        let na = self.n_actions;
         let gamma = mdp.gamma();
         let (s, a, param) = (ep.state, ep.action, ep.exploration);
         let t = *mdp.sample(s, a, unit_f64(&mut self.rng));
         let next = t.next as usize;
-        ep.length += 1;
-        ep.ret += t.reward;
-        ep.discounted += ep.discount * t.reward;
-        ep.discount *= gamma;
+        ep.record(t.reward, gamma);
         let terminal = mdp.is_terminal(next);
         // SARSA picks a' before its update, Q-learning after it, so that its choice sees the
         // freshly updated row when s' == s.
@@ -477,29 +473,8 @@ impl TabularLearner {
         } else {
             None
         };
-        let mut next_scan = None;
-        let bootstrap = if terminal {
-            0.0
-        } else {
-            match next_a {
-                Some(x) => self.q[next * na + x],
-                None => {
-                    let sc = scan(&self.q[next * na..(next + 1) * na]);
-                    next_scan = Some(sc);
-                    sc.0
-                }
-            }
-        };
-        let idx = s * na + a;
-        self.visits[idx] = self.visits[idx].saturating_add(1);
-        self.state_visits[s] = self.state_visits[s].saturating_add(1);
-        let alpha = match self.learner.step_size {
-            StepSize::Constant => self.learner.alpha,
-            StepSize::RobbinsMonro => (self.visits[idx] as f64).powf(-self.learner.omega),
-        };
-        let before = self.q[idx];
-        let after = before + alpha * (t.reward + gamma * bootstrap - before);
-        self.q[idx] = after;
+        let (bootstrap, next_scan) = self.bootstrap(next, terminal, next_a);
+        let (before, after) = self.td_update(s, a, t.reward + gamma * bootstrap);
         let update = Update {
             s,
             a,
@@ -510,41 +485,110 @@ impl TabularLearner {
         };
         ep.state = next;
         if !terminal {
-            ep.action = match (next_a, next_scan) {
-                (Some(x), _) => x,
-                // Q-learning with epsilon-greedy: reuse the scan of the next row (the hot path)
-                // unless the update just changed that very row (a bump into a wall, s' == s).
-                (None, Some(sc))
-                    if self.exploration.strategy == Exploration::EpsilonGreedy && next != s =>
-                {
-                    if unit_f64(&mut self.rng) < param {
-                        below(&mut self.rng, na)
-                    } else {
-                        self.break_ties(next, sc)
-                    }
-                }
-                _ => self.select(next, param),
-            };
+            ep.action = self.next_action(s, next, param, next_a, next_scan);
         }
-        if terminal || ep.length >= mdp.max_steps() {
-            self.episodes += 1;
-            self.steps += ep.length;
-            let end = if terminal {
+        let done = terminal || ep.length >= mdp.max_steps();
+        (update, done.then(|| self.finish_episode(ep, terminal)))
+    }
+
+    /// The value of the state `next` that the update bootstraps from: 0 if it is terminal,
+    /// `Q(s', a')` of SARSA's chosen `a'`, else the row's maximum (Q-learning), whose scan is
+    /// returned too for [`next_action`](Self::next_action) to reuse.
+    #[inline]
+    fn bootstrap(
+        &self,
+        next: usize,
+        terminal: bool,
+        next_a: Option<usize>,
+    ) -> (f64, Option<(f64, usize, usize)>) {
+        let na = self.n_actions;
+        if terminal {
+            return (0.0, None);
+        }
+        match next_a {
+            Some(x) => (self.q[next * na + x], None),
+            None => {
+                let sc = scan(&self.q[next * na..(next + 1) * na]);
+                (sc.0, Some(sc))
+            }
+        }
+    }
+
+    /// Moves `Q(s, a)` towards the TD target `target`: `Q += alpha * (target - Q)`, with the
+    /// pair's (and the state's) visit counted first, as the Robbins-Monro step size needs.
+    /// Returns Q(s, a) before and after.
+    #[inline]
+    fn td_update(&mut self, s: usize, a: usize, target: f64) -> (f64, f64) {
+        let idx = s * self.n_actions + a;
+        self.visits[idx] = self.visits[idx].saturating_add(1);
+        self.state_visits[s] = self.state_visits[s].saturating_add(1);
+        let alpha = match self.learner.step_size {
+            StepSize::Constant => self.learner.alpha,
+            StepSize::RobbinsMonro => (self.visits[idx] as f64).powf(-self.learner.omega),
+        };
+        let before = self.q[idx];
+        let after = before + alpha * (target - before);
+        self.q[idx] = after;
+        (before, after)
+    }
+
+    /// The action for the state `next` (not terminal) entered from `s`: SARSA's, chosen before
+    /// the update; otherwise chosen now, after it.
+    #[inline]
+    fn next_action(
+        &mut self,
+        s: usize,
+        next: usize,
+        param: f64,
+        next_a: Option<usize>,
+        next_scan: Option<(f64, usize, usize)>,
+    ) -> usize {
+        match (next_a, next_scan) {
+            (Some(x), _) => x,
+            // Q-learning with epsilon-greedy: reuse the scan of the next row (the hot path)
+            // unless the update just changed that very row (a bump into a wall, s' == s).
+            (None, Some(sc))
+                if self.exploration.strategy == Exploration::EpsilonGreedy && next != s =>
+            {
+                if unit_f64(&mut self.rng) < param {
+                    below(&mut self.rng, self.n_actions)
+                } else {
+                    self.break_ties(next, sc)
+                }
+            }
+            _ => self.select(next, param),
+        }
+    }
+
+    /// Counts the episode `ep`, which has just ended in `ep.state` (a terminal state if
+    /// `terminal`, else at the step limit), and returns its statistics.
+    fn finish_episode(&mut self, ep: &EpisodeCursor, terminal: bool) -> EpisodeStats {
+        self.episodes += 1;
+        self.steps += ep.length;
+        EpisodeStats {
+            ret: ep.ret,
+            discounted: ep.discounted,
+            length: ep.length,
+            end: if terminal {
                 EpisodeEnd::Terminated
             } else {
                 EpisodeEnd::Truncated
-            };
-            let stats = EpisodeStats {
-                ret: ep.ret,
-                discounted: ep.discounted,
-                length: ep.length,
-                end,
-                last_state: next,
-                exploration: param,
-            };
-            return (update, Some(stats));
+            },
+            last_state: ep.state,
+            exploration: ep.exploration,
         }
-        (update, None)
+    }
+}
+
+impl EpisodeCursor {
+    /// Adds one step's `reward` to the episode's length, return and discounted return (the
+    /// discount `gamma^t` advancing after it is applied).
+    #[inline]
+    fn record(&mut self, reward: f64, gamma: f64) {
+        self.length += 1;
+        self.ret += reward;
+        self.discounted += self.discount * reward;
+        self.discount *= gamma;
     }
 }
 

@@ -597,12 +597,41 @@ impl Td3Agent {
         let n = self.check_batch(batch, opts)?;
         let step = opts.step;
         self.compute_targets(batch, rng, step)?;
+        let mut st = self.critic_losses(batch, opts.weights);
+        if !(st.qf1_loss + st.qf2_loss).is_finite() {
+            return Err(non_finite("critic loss", step));
+        }
+        self.critic_grads(n, opts.input_grads);
+        let Td3Agent {
+            critics,
+            critic_adam,
+            s,
+            ..
+        } = self;
+        let proximal = opts.proximal.map(|p| (p.critics, p.coef));
+        (st.proximal, st.grad_norm) = apply_step(
+            critics,
+            &mut s.grad_critics,
+            critic_adam,
+            proximal,
+            "critic",
+            step,
+        )?;
+        self.counters.critic_updates += 1;
+        Ok(st)
+    }
+
+    /// Both critics' losses on `(batch.obs, batch.actions)` against the targets `s.y`: the
+    /// weighted squared errors, the Q-values and targets, as batch means; `dL/dQ_k` of every
+    /// row into `s.dq1` / `s.dq2`. The forward passes stay in the critics' workspaces for
+    /// [`Td3Agent::critic_grads`].
+    fn critic_losses(&mut self, batch: &Td3Batch<'_>, weights: Option<&[f32]>) -> CriticStats {
+        let n = batch.size();
         let (fd, ad) = (self.feat_dim, self.act_dim);
         let nq = self.critic_net.num_params();
         let Td3Agent {
             critic_net,
             critics,
-            critic_adam,
             s,
             ..
         } = self;
@@ -615,7 +644,7 @@ impl Td3Agent {
         let inv = 1.0 / n as f32;
         let mut st = CriticStats::default();
         for i in 0..n {
-            let w = opts.weights.map_or(1.0, |w| w[i]);
+            let w = weights.map_or(1.0, |w| w[i]);
             let (d1, d2) = (q1[i] - s.y[i], q2[i] - s.y[i]);
             st.qf1_loss += f64::from(w * d1 * d1);
             st.qf2_loss += f64::from(w * d2 * d2);
@@ -631,17 +660,36 @@ impl Td3Agent {
         st.qf1_values /= nf;
         st.qf2_values /= nf;
         st.target_mean /= nf;
-        if !(st.qf1_loss + st.qf2_loss).is_finite() {
-            return Err(non_finite("critic loss", step));
-        }
+        st
+    }
+
+    /// Both critics' parameter gradients of the loss of [`Td3Agent::critic_losses`] (`n`
+    /// rows) into `s.grad_critics`, the first's then the second's; with `input_grads` also
+    /// `dL/d(features)`, both critics' summed (the action columns dropped), into
+    /// `s.critic_feat_grad`.
+    fn critic_grads(&mut self, n: usize, input_grads: bool) {
+        let (fd, ad) = (self.feat_dim, self.act_dim);
+        let nq = self.critic_net.num_params();
+        let Td3Agent {
+            critic_net,
+            critics,
+            s,
+            ..
+        } = self;
+        let (p1, p2) = critics.split_at(nq);
         s.grad_critics.clear();
         s.grad_critics.resize(critics.len(), 0.0);
         let (g1, g2) = s.grad_critics.split_at_mut(nq);
-        if opts.input_grads {
+        let mut grad_in = if input_grads {
             s.dcritic_in.clear();
             s.dcritic_in.resize(n * (fd + ad), 0.0);
-            critic_net.backward(p1, &mut s.ws_q1, &s.dq1, g1, Some(&mut s.dcritic_in));
-            critic_net.backward(p2, &mut s.ws_q2, &s.dq2, g2, Some(&mut s.dcritic_in));
+            Some(&mut s.dcritic_in[..])
+        } else {
+            None
+        };
+        critic_net.backward(p1, &mut s.ws_q1, &s.dq1, g1, grad_in.as_deref_mut());
+        critic_net.backward(p2, &mut s.ws_q2, &s.dq2, g2, grad_in);
+        if input_grads {
             s.critic_feat_grad.resize(n * fd, 0.0);
             for (dst, row) in s
                 .critic_feat_grad
@@ -650,24 +698,7 @@ impl Td3Agent {
             {
                 dst.copy_from_slice(&row[..fd]);
             }
-        } else {
-            critic_net.backward(p1, &mut s.ws_q1, &s.dq1, g1, None);
-            critic_net.backward(p2, &mut s.ws_q2, &s.dq2, g2, None);
         }
-        if let Some(p) = &opts.proximal {
-            st.proximal = params::add_proximal(critics, p.critics, p.coef, &mut s.grad_critics);
-        }
-        let norm = global_norm(&[&s.grad_critics]);
-        if !norm.is_finite() {
-            return Err(non_finite("critic gradient norm", step));
-        }
-        st.grad_norm = f64::from(norm);
-        critic_adam.step(critics, &s.grad_critics);
-        if let Some(i) = critics.iter().position(|x| !x.is_finite()) {
-            return Err(non_finite(format!("critic parameter {i}"), step));
-        }
-        self.counters.critic_updates += 1;
-        Ok(st)
     }
 
     /// One gradient step of the actor on `-mean_i w_i Q1(critic_features_i,
@@ -682,9 +713,45 @@ impl Td3Agent {
         actor_features: Option<&[f32]>,
         opts: &UpdateOptions<'_>,
     ) -> Result<ActorStats> {
-        let (fd, ad) = (self.feat_dim, self.act_dim);
-        let n = self.rows(critic_features, fd, "critic features")?;
+        let n = self.rows(critic_features, self.feat_dim, "critic features")?;
         let actor_in = actor_features.unwrap_or(critic_features);
+        self.check_actor_inputs(n, critic_features, actor_in, opts.weights)?;
+        let step = opts.step;
+        let mut st = ActorStats {
+            actor_loss: self.actor_loss(critic_features, actor_in, opts.weights),
+            ..ActorStats::default()
+        };
+        if !st.actor_loss.is_finite() {
+            return Err(non_finite("actor loss", step));
+        }
+        self.actor_grad(n, opts.input_grads);
+        let Td3Agent {
+            actor,
+            actor_adam,
+            s,
+            ..
+        } = self;
+        let proximal = opts.proximal.map(|p| (p.actor, p.coef));
+        (st.proximal, st.grad_norm) = apply_step(
+            actor,
+            &mut s.grad_actor,
+            actor_adam,
+            proximal,
+            "actor",
+            step,
+        )?;
+        self.counters.actor_updates += 1;
+        Ok(st)
+    }
+
+    /// The actor's features must have the critic's shape (`n` rows), the weights one per row.
+    fn check_actor_inputs(
+        &self,
+        n: usize,
+        critic_features: &[f32],
+        actor_in: &[f32],
+        weights: Option<&[f32]>,
+    ) -> Result<()> {
         if actor_in.len() != critic_features.len() {
             return Err(Error::invalid(
                 "actor features",
@@ -692,7 +759,7 @@ impl Td3Agent {
                 format!("{} values, as the critic features", critic_features.len()),
             ));
         }
-        if let Some(w) = opts.weights
+        if let Some(w) = weights
             && w.len() != n
         {
             return Err(Error::invalid(
@@ -701,14 +768,26 @@ impl Td3Agent {
                 format!("{n} values for a batch of {n} rows"),
             ));
         }
-        let step = opts.step;
+        Ok(())
+    }
+
+    /// The actor's loss `-mean_i w_i Q1(critic_features_i, pi(actor_in_i))`, with `dL/dQ1` of
+    /// every row into `s.dq1`. The forward passes of the actor and of the first critic stay in
+    /// their workspaces for [`Td3Agent::actor_grad`].
+    fn actor_loss(
+        &mut self,
+        critic_features: &[f32],
+        actor_in: &[f32],
+        weights: Option<&[f32]>,
+    ) -> f64 {
+        let (fd, ad) = (self.feat_dim, self.act_dim);
+        let n = critic_features.len() / fd;
         let nq = self.critic_net.num_params();
         let Td3Agent {
             actor_net,
             critic_net,
             actor,
             critics,
-            actor_adam,
             scale,
             bias,
             s,
@@ -726,19 +805,33 @@ impl Td3Agent {
         concat_rows(critic_features, fd, &s.actions, ad, &mut s.critic_in);
         let q1 = critic_net.forward(&critics[..nq], &s.critic_in, &mut s.ws_q1);
         let inv = 1.0 / n as f32;
-        let mut st = ActorStats::default();
+        let mut loss = 0.0;
         s.dq1.resize(n, 0.0);
         for i in 0..n {
-            let w = opts.weights.map_or(1.0, |w| w[i]);
-            st.actor_loss -= f64::from(w * q1[i]);
+            let w = weights.map_or(1.0, |w| w[i]);
+            loss -= f64::from(w * q1[i]);
             s.dq1[i] = -w * inv;
         }
-        st.actor_loss /= n as f64;
-        if !st.actor_loss.is_finite() {
-            return Err(non_finite("actor loss", step));
-        }
-        // dQ1/d(action) through the first critic, which this loss does not train (no
-        // parameter gradients computed).
+        loss / n as f64
+    }
+
+    /// The actor's parameter gradient of the loss of [`Td3Agent::actor_loss`] (`n` rows) into
+    /// `s.grad_actor`, and with `input_grads` `dL/d(actor features)` into
+    /// `s.actor_feat_grad`: `dQ1/d(action)` through the first critic, which this loss does
+    /// not train (no parameter gradients computed), times the action scale, back through the
+    /// actor.
+    fn actor_grad(&mut self, n: usize, input_grads: bool) {
+        let (fd, ad) = (self.feat_dim, self.act_dim);
+        let nq = self.critic_net.num_params();
+        let Td3Agent {
+            actor_net,
+            critic_net,
+            actor,
+            critics,
+            scale,
+            s,
+            ..
+        } = self;
         s.dcritic_in.clear();
         s.dcritic_in.resize(n * (fd + ad), 0.0);
         critic_net.backward_input(&critics[..nq], &mut s.ws_q1, &s.dq1, &mut s.dcritic_in);
@@ -755,39 +848,20 @@ impl Td3Agent {
         }
         s.grad_actor.clear();
         s.grad_actor.resize(actor.len(), 0.0);
-        if opts.input_grads {
+        let grad_in = if input_grads {
             s.actor_feat_grad.clear();
             s.actor_feat_grad.resize(n * fd, 0.0);
-            actor_net.backward(
-                actor,
-                &mut s.ws_actor,
-                &s.dactor_out,
-                &mut s.grad_actor,
-                Some(&mut s.actor_feat_grad),
-            );
+            Some(&mut s.actor_feat_grad[..])
         } else {
-            actor_net.backward(
-                actor,
-                &mut s.ws_actor,
-                &s.dactor_out,
-                &mut s.grad_actor,
-                None,
-            );
-        }
-        if let Some(p) = &opts.proximal {
-            st.proximal = params::add_proximal(actor, p.actor, p.coef, &mut s.grad_actor);
-        }
-        let norm = global_norm(&[&s.grad_actor]);
-        if !norm.is_finite() {
-            return Err(non_finite("actor gradient norm", step));
-        }
-        st.grad_norm = f64::from(norm);
-        actor_adam.step(actor, &s.grad_actor);
-        if let Some(i) = actor.iter().position(|x| !x.is_finite()) {
-            return Err(non_finite(format!("actor parameter {i}"), step));
-        }
-        self.counters.actor_updates += 1;
-        Ok(st)
+            None
+        };
+        actor_net.backward(
+            actor,
+            &mut s.ws_actor,
+            &s.dactor_out,
+            &mut s.grad_actor,
+            grad_in,
+        );
     }
 
     /// Polyak-averages every target towards its online network:
@@ -900,4 +974,32 @@ fn actor_forward(
             row[j] = row[j] * scale[j] + bias[j];
         }
     }
+}
+
+/// The end of every TD3 gradient step, the critics' and the actor's alike: adds the gradient
+/// of the proximal term `coef * ||params - anchor||^2` (`proximal = (anchor, coef)`) into
+/// `grad`, checks the gradient's norm, takes the Adam step and checks the parameters it made
+/// (a finite gradient can still overflow them). `what` names the networks in errors. Returns
+/// the proximal term's value (0 without one) and the gradient norm.
+fn apply_step(
+    params: &mut [f32],
+    grad: &mut [f32],
+    adam: &mut Adam,
+    proximal: Option<(&[f32], f64)>,
+    what: &str,
+    step: u64,
+) -> Result<(f64, f64)> {
+    let prox = match proximal {
+        Some((anchor, coef)) => params::add_proximal(params, anchor, coef, grad),
+        None => 0.0,
+    };
+    let norm = global_norm(&[&*grad]);
+    if !norm.is_finite() {
+        return Err(non_finite(format!("{what} gradient norm"), step));
+    }
+    adam.step(params, grad);
+    if let Some(i) = params.iter().position(|x| !x.is_finite()) {
+        return Err(non_finite(format!("{what} parameter {i}"), step));
+    }
+    Ok((prox, f64::from(norm)))
 }
