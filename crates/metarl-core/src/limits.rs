@@ -48,6 +48,29 @@ where
     }
 }
 
+/// Hidden-layer widths of a network: at most [`MAX_HIDDEN_LAYERS`] layers, each 1 to
+/// [`MAX_HIDDEN_WIDTH`] wide; `example` shows a good value in the message.
+pub fn hidden(key: &str, widths: &[usize], may_be_empty: bool, example: &str) -> Result<()> {
+    let ok = (may_be_empty || !widths.is_empty())
+        && widths.len() <= MAX_HIDDEN_LAYERS
+        && widths.iter().all(|w| (1..=MAX_HIDDEN_WIDTH).contains(w));
+    if ok {
+        return Ok(());
+    }
+    let what = if may_be_empty {
+        "a list"
+    } else {
+        "a non-empty list"
+    };
+    Err(Error::invalid(
+        key,
+        crate::error::preview(widths),
+        format!(
+            "{what} of at most {MAX_HIDDEN_LAYERS} widths from 1 to {MAX_HIDDEN_WIDTH}, e.g. {example}"
+        ),
+    ))
+}
+
 /// Reserves room for `n` more items in `v`, or says which buffer could not get the memory
 /// (instead of aborting the process as a failed `Vec` allocation does).
 pub fn reserve<T>(v: &mut Vec<T>, n: usize, what: &str) -> Result<()> {
@@ -72,6 +95,22 @@ mod tests {
             "invalid value for `num_envs`: 100000000 (allowed: an integer from 1 to 4096)"
         );
         assert_eq!(e.exit_code(), 2);
+        assert!(hidden("h", &[64, 64], false, "[64, 64]").is_ok());
+        assert!(hidden("h", &[], true, "[]").is_ok());
+        for bad in [
+            vec![],
+            vec![0],
+            vec![MAX_HIDDEN_WIDTH + 1],
+            vec![8; MAX_HIDDEN_LAYERS + 1],
+        ] {
+            let e = hidden("ppo.hidden", &bad, false, "[64, 64]")
+                .unwrap_err()
+                .to_string();
+            assert!(
+                e.contains("ppo.hidden") && e.contains("at most 64 widths from 1 to 8192"),
+                "{e}"
+            );
+        }
         let mut v: Vec<u64> = Vec::new();
         let e = reserve(&mut v, usize::MAX / 4, "the test buffer").unwrap_err();
         assert!(e.to_string().contains("the test buffer"), "{e}");

@@ -287,7 +287,7 @@ impl Gru {
         self.check_params(params.len(), "params");
         let (i, h) = (self.input, self.hidden);
         assert!(
-            h0.len() % h == 0,
+            h0.len().is_multiple_of(h),
             "h0 length {} is not a multiple of hidden {h}",
             h0.len()
         );

@@ -39,7 +39,10 @@ impl DiagGaussian {
             self.dim,
             "log_std must have one entry per action dimension"
         );
-        assert!(mean.len() % self.dim == 0, "mean must be batch x dim");
+        assert!(
+            mean.len().is_multiple_of(self.dim),
+            "mean must be batch x dim"
+        );
         assert_eq!(
             other.len(),
             mean.len(),
@@ -313,7 +316,10 @@ impl Categorical {
     }
 
     fn rows(&self, logits: &[f32]) -> usize {
-        assert!(logits.len() % self.n == 0, "logits must be batch x classes");
+        assert!(
+            logits.len().is_multiple_of(self.n),
+            "logits must be batch x classes"
+        );
         logits.len() / self.n
     }
 

@@ -212,7 +212,7 @@ impl Mlp {
         self.check_params(params.len(), "params");
         let d = self.input_dim();
         assert!(
-            input.len() % d == 0,
+            input.len().is_multiple_of(d),
             "Mlp {:?}: input length {} is not a multiple of the input width {d}",
             self.widths,
             input.len()

@@ -105,7 +105,7 @@ impl MlpPolicy {
         );
         let d = self.net.input_dim();
         assert!(
-            obs.len() % d == 0,
+            obs.len().is_multiple_of(d),
             "observations must be batch x {d} (got {} values)",
             obs.len()
         );

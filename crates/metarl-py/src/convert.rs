@@ -151,7 +151,7 @@ pub fn f64_bytes(v: &[f64]) -> Vec<u8> {
 
 /// `f32`s from little-endian bytes; `what` names the value in errors.
 pub fn f32_from(b: &[u8], what: &str) -> PyResult<Vec<f32>> {
-    if b.len() % 4 != 0 {
+    if !b.len().is_multiple_of(4) {
         return Err(PyValueError::new_err(format!(
             "{what}: {} bytes is not a whole number of float32 values",
             b.len()

@@ -98,7 +98,7 @@ impl MetricsLogger {
             }
         }
         self.rows += 1;
-        if self.rows % 256 == 0 {
+        if self.rows.is_multiple_of(256) {
             self.flush()?;
         }
         Ok(())

@@ -373,7 +373,7 @@ impl Session {
                     }
                     self.credit -= 1.0;
                     done += 1;
-                    if done % 16 == 0 && Instant::now() >= deadline {
+                    if done.is_multiple_of(16) && Instant::now() >= deadline {
                         // Over budget: drop what is owed rather than fall ever further behind.
                         self.credit = 0.0;
                         break;
@@ -385,7 +385,7 @@ impl Session {
                 loop {
                     self.step_once();
                     n += 1;
-                    if n % CLOCK_EVERY == 0 && Instant::now() >= deadline {
+                    if n.is_multiple_of(CLOCK_EVERY) && Instant::now() >= deadline {
                         break;
                     }
                 }

@@ -221,11 +221,11 @@ async fn the_session_limit_holds_and_frees_slots() {
             .unwrap()
             .unwrap()
             .unwrap();
-        if let Message::Text(t) = v {
-            if t.as_str().contains("\"hello\"") {
-                third = Some(ws);
-                break;
-            }
+        if let Message::Text(t) = v
+            && t.as_str().contains("\"hello\"")
+        {
+            third = Some(ws);
+            break;
         }
         tokio::time::sleep(Duration::from_millis(50)).await;
     }

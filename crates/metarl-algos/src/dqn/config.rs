@@ -2,6 +2,7 @@
 //! except where the issue asks otherwise (`end_e` 0.01 instead of 0.05, Huber instead of
 //! squared loss; both are settings).
 
+use metarl_core::limits;
 use metarl_core::validate::{Validate, at_least, in_closed, non_negative, positive};
 use metarl_core::{Error, Result};
 use serde::{Deserialize, Serialize};
@@ -100,7 +101,7 @@ impl Validate for DqnConfig {
     fn validate(&self) -> Result<()> {
         at_least("dqn.total_timesteps", self.total_timesteps, 1)?;
         non_negative("dqn.learning_rate", self.learning_rate)?;
-        at_least("dqn.buffer_size", self.buffer_size as u64, 1)?;
+        limits::in_range("dqn.buffer_size", self.buffer_size, 1, limits::MAX_REPLAY)?;
         in_closed("dqn.gamma", self.gamma, 0.0, 1.0)?;
         in_closed("dqn.tau", self.tau, 0.0, 1.0)?;
         at_least(
@@ -118,13 +119,8 @@ impl Validate for DqnConfig {
             1.0,
         )?;
         at_least("dqn.train_frequency", self.train_frequency, 1)?;
-        if self.hidden.contains(&0) {
-            return Err(Error::invalid(
-                "dqn.hidden",
-                format!("{:?}", self.hidden),
-                "a list of positive widths, e.g. [120, 84] (empty for a linear Q-function)",
-            ));
-        }
+        // Empty is a linear Q-function.
+        limits::hidden("dqn.hidden", &self.hidden, true, "[120, 84]")?;
         if !matches!(self.activation.as_str(), "tanh" | "relu") {
             return Err(Error::invalid(
                 "dqn.activation",

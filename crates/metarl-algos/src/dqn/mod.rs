@@ -270,7 +270,7 @@ impl Dqn {
 
     fn check_obs_len(&self, obs: &[f32]) -> Result<usize> {
         let d = self.obs_dim;
-        if obs.is_empty() || obs.len() % d != 0 {
+        if obs.is_empty() || !obs.len().is_multiple_of(d) {
             return Err(Error::invalid(
                 "observations",
                 format!("{} values", obs.len()),
@@ -332,10 +332,10 @@ impl Dqn {
         let c = &self.config;
         let mut stats = None;
         if step > c.learning_starts {
-            if step % c.train_frequency == 0 {
+            if step.is_multiple_of(c.train_frequency) {
                 stats = Some(self.update()?);
             }
-            if step % self.config.target_network_frequency == 0 {
+            if step.is_multiple_of(self.config.target_network_frequency) {
                 self.update_target();
             }
         }

@@ -1,6 +1,7 @@
 //! [`PpoConfig`]: every hyper-parameter of PPO in one struct, with CleanRL's continuous-PPO
 //! defaults (`ppo_continuous_action.py`).
 
+use metarl_core::limits;
 use metarl_core::validate::{Validate, at_least, in_closed, non_negative, positive};
 use metarl_core::{Error, Result};
 use serde::{Deserialize, Serialize};
@@ -89,7 +90,7 @@ impl Default for PpoConfig {
 impl Validate for PpoConfig {
     fn validate(&self) -> Result<()> {
         non_negative("ppo.learning_rate", self.learning_rate)?;
-        at_least("ppo.num_steps", self.num_steps as u64, 1)?;
+        limits::in_range("ppo.num_steps", self.num_steps, 1, limits::MAX_REPLAY)?;
         at_least("ppo.update_epochs", self.update_epochs as u64, 1)?;
         at_least("ppo.num_minibatches", self.num_minibatches as u64, 1)?;
         in_closed("ppo.gamma", self.gamma, 0.0, 1.0)?;
@@ -101,13 +102,7 @@ impl Validate for PpoConfig {
         non_negative("ppo.target_kl", self.target_kl)?;
         positive("ppo.obs_clip", self.obs_clip)?;
         positive("ppo.reward_clip", self.reward_clip)?;
-        if self.hidden.is_empty() || self.hidden.contains(&0) {
-            return Err(Error::invalid(
-                "ppo.hidden",
-                format!("{:?}", self.hidden),
-                "a non-empty list of positive widths, e.g. [64, 64]",
-            ));
-        }
+        limits::hidden("ppo.hidden", &self.hidden, false, "[64, 64]")?;
         if !matches!(self.activation.as_str(), "tanh" | "relu") {
             return Err(Error::invalid(
                 "ppo.activation",

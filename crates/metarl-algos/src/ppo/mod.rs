@@ -667,7 +667,7 @@ impl Ppo {
     /// statistics are applied but not updated).
     pub fn act_deterministic(&mut self, raw_obs: &[f32]) -> Result<ActionBatch> {
         let d = self.obs_dim;
-        if raw_obs.is_empty() || raw_obs.len() % d != 0 {
+        if raw_obs.is_empty() || !raw_obs.len().is_multiple_of(d) {
             return Err(Error::invalid(
                 "observations",
                 format!("{} values", raw_obs.len()),

@@ -396,7 +396,7 @@ impl Td3Agent {
     }
 
     fn rows(&self, xs: &[f32], width: usize, what: &str) -> Result<usize> {
-        if xs.is_empty() || xs.len() % width != 0 {
+        if xs.is_empty() || !xs.len().is_multiple_of(width) {
             return Err(Error::invalid(
                 what,
                 format!("{} values", xs.len()),
@@ -877,7 +877,9 @@ impl Td3Agent {
     /// that computes the actor's own features ([`Td3Batch::actor_obs`]) can skip them
     /// otherwise.
     pub fn actor_update_due(&self) -> bool {
-        self.counters.critic_updates % self.config.policy_frequency == 0
+        self.counters
+            .critic_updates
+            .is_multiple_of(self.config.policy_frequency)
     }
 
     /// One TD3 update on `batch`: the critic step, then, every `policy_frequency` critic

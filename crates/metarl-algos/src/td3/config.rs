@@ -2,6 +2,7 @@
 //! `td3_continuous_action.py` (which are those of Fujimoto et al. 2018 except for the 256-256
 //! networks, CleanRL's 25k burn-in steps and its 3e-4 step size).
 
+use metarl_core::limits;
 use metarl_core::validate::{Validate, at_least, in_closed, non_negative, positive};
 use metarl_core::{Error, Result};
 use serde::{Deserialize, Serialize};
@@ -65,7 +66,7 @@ impl Default for Td3Config {
 impl Validate for Td3Config {
     fn validate(&self) -> Result<()> {
         non_negative("td3.learning_rate", self.learning_rate)?;
-        at_least("td3.buffer_size", self.buffer_size as u64, 1)?;
+        limits::in_range("td3.buffer_size", self.buffer_size, 1, limits::MAX_REPLAY)?;
         in_closed("td3.gamma", self.gamma, 0.0, 1.0)?;
         in_closed("td3.tau", self.tau, 0.0, 1.0)?;
         at_least("td3.batch_size", self.batch_size as u64, 1)?;
@@ -73,13 +74,7 @@ impl Validate for Td3Config {
         non_negative("td3.noise_clip", self.noise_clip)?;
         non_negative("td3.exploration_noise", self.exploration_noise)?;
         at_least("td3.policy_frequency", self.policy_frequency, 1)?;
-        if self.hidden.contains(&0) {
-            return Err(Error::invalid(
-                "td3.hidden",
-                format!("{:?}", self.hidden),
-                "a list of positive widths, e.g. [256, 256]",
-            ));
-        }
+        limits::hidden("td3.hidden", &self.hidden, true, "[256, 256]")?;
         if !matches!(self.activation.as_str(), "tanh" | "relu") {
             return Err(Error::invalid(
                 "td3.activation",

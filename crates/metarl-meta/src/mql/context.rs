@@ -104,7 +104,7 @@ impl ContextEncoder {
             self.shape.context,
         );
         assert!(
-            histories.len() % (h * d) == 0,
+            histories.len().is_multiple_of(h * d),
             "histories must be batch x {h} x {d}"
         );
         let batch = histories.len() / (h * d);

@@ -142,7 +142,7 @@ impl Cell<'_> {
     /// Whether to checkpoint once `points` evaluations (counting the one before training)
     /// are done; the caller skips the last one (a finished cell writes its curves instead).
     fn due(&self, points: usize) -> bool {
-        points % self.cells.every == 0
+        points.is_multiple_of(self.cells.every)
     }
 
     fn save(&self, mut ck: Checkpoint) -> Result<()> {

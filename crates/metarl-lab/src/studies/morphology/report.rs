@@ -450,24 +450,24 @@ pub(super) fn report(config: &MorphologyConfig, s: &MorphologySummary) -> String
         );
     }
     let get = |m: &str| s.results.iter().find(|x| x.method == m);
-    if let (Some(a), Some(b)) = (get("mql"), get("td3-context")) {
-        if config.zero_shot() {
-            let ad: Vec<f64> = s
-                .jobs
-                .iter()
-                .flat_map(|j| j.adaptation.iter().skip(1).map(|a| a.ess))
-                .collect();
-            let _ = writeln!(
-                r,
-                "Adaptation: MQL (adapted copy) vs TD3-context (same learner, no adaptation): \
+    if let (Some(a), Some(b)) = (get("mql"), get("td3-context"))
+        && config.zero_shot()
+    {
+        let ad: Vec<f64> = s
+            .jobs
+            .iter()
+            .flat_map(|j| j.adaptation.iter().skip(1).map(|a| a.ess))
+            .collect();
+        let _ = writeln!(
+            r,
+            "Adaptation: MQL (adapted copy) vs TD3-context (same learner, no adaptation): \
                  {:.1} vs {:.1} over the last quarter ({:+.1}); mean ESS of the meta-training \
                  weights {:.2} (lambda = 1 - ESS). The MQL paper found TD3-context competitive.\n",
-                a.late_return,
-                b.late_return,
-                a.late_return - b.late_return,
-                mean(&ad)
-            );
-        }
+            a.late_return,
+            b.late_return,
+            a.late_return - b.late_return,
+            mean(&ad)
+        );
     }
     let _ = writeln!(r, "## The seed\n\n{}\n", seed_claim(&s.env, &s.experiment));
     let _ = writeln!(r, "{}\n", agreement(s));
