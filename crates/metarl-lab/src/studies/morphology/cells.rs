@@ -7,7 +7,7 @@ use super::{
 };
 use metarl_algos::mtppo::MtPpo;
 use metarl_algos::ppo::Ppo;
-use metarl_core::vec_env::VecEnvSnapshot;
+use metarl_core::vec_env::{VecEnv, VecEnvSnapshot};
 use metarl_core::{Env, Error, Result, derive_seed};
 use metarl_meta::mql::{AdaptStats, Mql};
 use metarl_nn::Checkpoint;
@@ -155,11 +155,6 @@ impl Cell<'_> {
     fn save_policy(&self, mut ck: Checkpoint) -> Result<()> {
         ck.set_meta("config", self.cells.config.clone());
         ck.save(&self.policy)
-    }
-
-    /// The step at which this cell stops as if killed, if before `target`.
-    fn stop_before(&self, target: u64) -> Option<u64> {
-        self.cells.stop_after.filter(|&s| s < target)
     }
 }
 
@@ -407,6 +402,144 @@ struct PpoProgress {
     wall_seconds: u64,
 }
 
+/// What a run of either family does with its cell, if it has one ([`run_job`] runs without):
+/// resume from the cell's last checkpoint, checkpoint after an evaluation when one is due,
+/// keep the trained policy at the end, and count the wall time over all sittings.
+struct Sitting<'a> {
+    cell: Option<&'a Cell<'a>>,
+    started: Instant,
+    /// Wall seconds of the earlier sittings: 0 on a fresh start, the checkpoint's once a run
+    /// has resumed from one.
+    before: f64,
+}
+
+impl<'a> Sitting<'a> {
+    /// A sitting of `cell` starting now.
+    fn begin(cell: Option<&'a Cell<'a>>) -> Self {
+        Sitting {
+            cell,
+            started: Instant::now(),
+            before: 0.0,
+        }
+    }
+
+    /// The cell's last checkpoint, if it has one to resume from.
+    fn resume(&self) -> Result<Option<Checkpoint>> {
+        Ok(self.cell.map(Cell::load).transpose()?.flatten())
+    }
+
+    /// Wall seconds spent on the cell so far, over all sittings.
+    fn wall_seconds(&self) -> f64 {
+        self.before + self.started.elapsed().as_secs_f64()
+    }
+
+    /// The step after which the cell stops as if killed (`stop_after`), if any.
+    fn stop_after(&self) -> Option<u64> {
+        self.cell.and_then(|c| c.cells.stop_after)
+    }
+
+    /// After the evaluation that made the cell's `points`-th point: saves the checkpoint
+    /// `make` builds (from the wall seconds so far) if one is due, unless that evaluation was
+    /// the `last` (a finished cell writes its curves instead).
+    fn checkpoint_if_due(
+        &self,
+        last: bool,
+        points: usize,
+        make: impl FnOnce(f64) -> Result<Checkpoint>,
+    ) -> Result<()> {
+        if let Some(c) = self.cell
+            && !last
+            && c.due(points)
+        {
+            c.save(make(self.wall_seconds())?)?;
+        }
+        Ok(())
+    }
+
+    /// Keeps the trained policy, which `save` writes into a checkpoint, with a finished cell.
+    fn keep_policy(&self, save: impl FnOnce(&mut Checkpoint) -> Result<()>) -> Result<()> {
+        if let Some(c) = self.cell {
+            let mut ck = Checkpoint::new();
+            save(&mut ck)?;
+            c.save_policy(ck)?;
+        }
+        Ok(())
+    }
+}
+
+/// Where and how a cell evaluates its policy: the study's split and environments, the cell's
+/// seed, and the config's episodes per evaluation task and episode length.
+struct Evaluator<'a> {
+    split: &'a TaskSplit,
+    make: &'a MakeEnv<'a>,
+    seed: u64,
+    episodes: usize,
+    max_steps: usize,
+}
+
+impl<'a> Evaluator<'a> {
+    fn new(
+        config: &MorphologyConfig,
+        split: &'a TaskSplit,
+        make: &'a MakeEnv<'a>,
+        seed: u64,
+    ) -> Self {
+        Evaluator {
+            split,
+            make,
+            seed,
+            episodes: config.eval_episodes,
+            max_steps: config.max_episode_steps,
+        }
+    }
+
+    /// Evaluates a policy (`eval(env, id, seed)`) on every evaluation task; task `k` at point
+    /// `p` gets the evaluation seed `derive_seed(seed, [9, p, k])` (episodes derive theirs
+    /// from it).
+    fn all(
+        &self,
+        point: u64,
+        mut eval: impl FnMut(Box<dyn Env>, Option<usize>, u64) -> Result<f64>,
+    ) -> Result<Vec<f64>> {
+        self.split
+            .eval
+            .iter()
+            .zip(&self.split.eval_ids)
+            .enumerate()
+            .map(|(k, (task, id))| {
+                eval(
+                    (self.make)(task)?,
+                    *id,
+                    derive_seed(self.seed, &[STREAM_EVAL, point, k as u64]),
+                )
+            })
+            .collect()
+    }
+
+    /// MT-PPO's evaluation point `point`, after `done` training steps; `recent` (the training
+    /// returns since the last point) is consumed.
+    fn mtppo_point(
+        &self,
+        mt: &mut MtPpo,
+        point: u64,
+        done: u64,
+        recent: &mut Vec<f64>,
+    ) -> Result<EvalPoint> {
+        let (episodes, max_steps) = (self.episodes, self.max_steps);
+        let per_task = self.all(point, |env, id, s| {
+            Ok(mt.evaluate(env, id, episodes, s, max_steps)?.mean_return)
+        })?;
+        let p = EvalPoint {
+            env_steps: done,
+            eval_return: mean(&per_task),
+            per_task,
+            train_return: mean(recent),
+        };
+        recent.clear();
+        Ok(p)
+    }
+}
+
 /// An MQL cell's evaluation points so far: the meta-trained policy's (`plain`) and, in
 /// zero-shot, the adapted copy's with each adaptation's statistics.
 #[derive(Default)]
@@ -418,11 +551,7 @@ struct MqlPoints {
 
 /// What an MQL cell evaluates with: the study's split, environments and settings.
 struct MqlEval<'a> {
-    split: &'a TaskSplit,
-    make: &'a MakeEnv<'a>,
-    seed: u64,
-    episodes: usize,
-    max_steps: usize,
+    at: Evaluator<'a>,
     /// Whether the `mql` curve is the adapted copy's (zero-shot: every evaluation task is new).
     adapt: bool,
 }
@@ -437,9 +566,9 @@ impl MqlEval<'_> {
         recent: &mut Vec<f64>,
         pts: &mut MqlPoints,
     ) -> Result<()> {
-        let (episodes, max_steps) = (self.episodes, self.max_steps);
+        let (episodes, max_steps) = (self.at.episodes, self.at.max_steps);
         let point = pts.plain.len() as u64;
-        let plain = evaluate_all(self.split, self.make, self.seed, point, |mut env, _, s| {
+        let plain = self.at.all(point, |mut env, _, s| {
             Ok(mql
                 .evaluate(env.as_mut(), episodes, s, max_steps)?
                 .mean_return)
@@ -448,15 +577,13 @@ impl MqlEval<'_> {
         recent.clear();
         if self.adapt {
             let stats = &mut pts.adapt_stats;
-            let adapted =
-                evaluate_all(self.split, self.make, self.seed, point, |mut env, _, s| {
-                    let (mut nets, st) =
-                        mql.adapt(env.as_mut(), derive_seed(s, &[STREAM_ADAPT]))?;
-                    stats.push(st);
-                    Ok(mql
-                        .evaluate_adapted(&mut nets, env.as_mut(), episodes, s, max_steps)?
-                        .mean_return)
-                })?;
+            let adapted = self.at.all(point, |mut env, _, s| {
+                let (mut nets, st) = mql.adapt(env.as_mut(), derive_seed(s, &[STREAM_ADAPT]))?;
+                stats.push(st);
+                Ok(mql
+                    .evaluate_adapted(&mut nets, env.as_mut(), episodes, s, max_steps)?
+                    .mean_return)
+            })?;
             pts.adapted.push(EvalPoint {
                 env_steps: done,
                 eval_return: mean(&adapted),
@@ -561,10 +688,10 @@ fn run_mql(
     seed: u64,
     cell: Option<&Cell<'_>>,
 ) -> Result<Vec<JobCurve>> {
-    let started = Instant::now();
+    let mut sitting = Sitting::begin(cell);
     let env0 = make(&split.train[0])?;
     let mut envs: Vec<Box<dyn Env>> = split.train.iter().map(make).collect::<Result<_>>()?;
-    let ck = cell.map(Cell::load).transpose()?.flatten();
+    let ck = sitting.resume()?;
     let mut pts = MqlPoints::default();
     let (mut mql, mut next_eval, wall_before) = start_mql(
         config,
@@ -575,15 +702,12 @@ fn run_mql(
         ck.as_ref(),
         &mut pts,
     )?;
+    sitting.before = wall_before;
     // On seen tasks (multitask) MQL is the meta-trained policy itself; adaptation is for a
     // new task.
     let adapt = config.methods.iter().any(|m| m == "mql") && config.zero_shot();
     let eval = MqlEval {
-        split,
-        make,
-        seed,
-        episodes: config.eval_episodes,
-        max_steps: config.max_episode_steps,
+        at: Evaluator::new(config, split, make, seed),
         adapt,
     };
     let mut recent = Vec::new();
@@ -596,7 +720,7 @@ fn run_mql(
     };
     while mql.counters().global_step < config.total_steps {
         let target = next_eval.min(config.total_steps);
-        if let Some(s) = cell.and_then(|c| c.stop_before(target)) {
+        if let Some(s) = sitting.stop_after().filter(|&s| s < target) {
             mql.train_until(&mut envs, s)?;
             return Err(stopped(mql.counters().global_step));
         }
@@ -613,20 +737,12 @@ fn run_mql(
                 false => b.push(&pts.plain, &[])?,
             }
         }
-        if let Some(c) = cell
-            && done < config.total_steps
-            && c.due(pts.plain.len())
-        {
-            let wall = wall_before + started.elapsed().as_secs_f64();
-            c.save(mql_checkpoint(&mql, &envs, &pts, next_eval, wall)?)?;
-        }
+        sitting.checkpoint_if_due(done >= config.total_steps, pts.plain.len(), |wall| {
+            mql_checkpoint(&mql, &envs, &pts, next_eval, wall)
+        })?;
     }
-    if let Some(c) = cell {
-        let mut ck = Checkpoint::new();
-        mql.save_policy(&mut ck, "mql")?;
-        c.save_policy(ck)?;
-    }
-    let wall = wall_before + started.elapsed().as_secs_f64();
+    sitting.keep_policy(|ck| mql.save_policy(ck, "mql"))?;
+    let wall = sitting.wall_seconds();
     Ok(mql_curves(config, seed, pts, mql.counters().updates, wall))
 }
 
@@ -668,28 +784,97 @@ fn mql_curves(
     out
 }
 
-/// Evaluates a policy (`eval(env, id, seed)`) on every evaluation task; task `k` at point `p`
-/// gets the evaluation seed `derive_seed(seed, [9, p, k])` (episodes derive theirs from it).
-fn evaluate_all(
-    split: &TaskSplit,
-    make: &MakeEnv<'_>,
-    seed: u64,
-    point: u64,
-    mut eval: impl FnMut(Box<dyn Env>, Option<usize>, u64) -> Result<f64>,
-) -> Result<Vec<f64>> {
-    split
-        .eval
-        .iter()
-        .zip(&split.eval_ids)
-        .enumerate()
-        .map(|(k, (task, id))| {
-            eval(
-                make(task)?,
-                *id,
-                derive_seed(seed, &[STREAM_EVAL, point, k as u64]),
-            )
+/// An MT-PPO cell's schedule and points so far: what its checkpoint keeps besides the
+/// learner, its batch and the wall time ([`PpoProgress`]).
+struct PpoState {
+    points: Vec<EvalPoint>,
+    /// Iterations done (the index of the next one).
+    iteration: u64,
+    /// Training env steps done.
+    done: u64,
+    /// The step at or after which the next evaluation is.
+    next_eval: u64,
+    gradient_steps: u64,
+}
+
+/// An MT-PPO cell's learner (its learning rate annealed over the cell's iterations) with its
+/// batch of training environments (`envs_per_task` copies of each task) and its budget.
+struct PpoLearner {
+    mt: MtPpo,
+    vec: VecEnv,
+    /// Steps per copy per rollout.
+    steps: usize,
+    /// Env steps of one iteration, over all copies.
+    per_iter: u64,
+    iterations: u64,
+}
+
+impl PpoLearner {
+    fn new(
+        config: &MorphologyConfig,
+        split: &TaskSplit,
+        make: &MakeEnv<'_>,
+        seed: u64,
+    ) -> Result<Self> {
+        let env0 = make(&split.train[0])?;
+        let mut mt = MtPpo::new(
+            config.mtppo.clone(),
+            split.train.clone(),
+            env0.observation_space(),
+            env0.action_space(),
+            derive_seed(seed, &[STREAM_MTPPO]),
+        )?;
+        let steps = config.mtppo.ppo.num_steps;
+        let per_iter = (mt.num_envs() * steps) as u64;
+        let iterations = (config.total_steps / per_iter).max(1);
+        mt.ppo_mut().anneal_over(iterations);
+        let ept = config.mtppo.envs_per_task;
+        let train = &split.train;
+        let vec = mt.make_vec_env(|i| make(&train[i / ept]), 1)?;
+        Ok(PpoLearner {
+            mt,
+            vec,
+            steps,
+            per_iter,
+            iterations,
         })
-        .collect()
+    }
+
+    /// Puts the checkpoint's learner and batch in place; returns the schedule and points it
+    /// kept and the wall seconds already spent.
+    fn resume(&mut self, ck: &Checkpoint) -> Result<(PpoState, f64)> {
+        let (obs, act) = (self.vec.observation_space(), self.vec.action_space());
+        *self.mt.ppo_mut() = Ppo::load(ck, "ppo", obs, act)?;
+        self.vec.restore(&ck.json::<VecEnvSnapshot>("vec_env")?)?;
+        let p: PpoProgress = ck.json("progress")?;
+        let state = PpoState {
+            points: p.points.iter().map(SavedPoint::restore).collect(),
+            iteration: p.iteration,
+            done: p.done,
+            next_eval: p.next_eval,
+            gradient_steps: p.gradient_steps,
+        };
+        Ok((state, f64::from_bits(p.wall_seconds)))
+    }
+
+    /// The cell's checkpoint right after an evaluation: the learner, its batch and `state`.
+    fn checkpoint(&self, state: &PpoState, wall_seconds: f64) -> Result<Checkpoint> {
+        let mut ck = Checkpoint::new();
+        self.mt.ppo().save(&mut ck, "ppo")?;
+        ck.set_json("vec_env", &self.vec.snapshot()?)?;
+        ck.set_json(
+            "progress",
+            &PpoProgress {
+                points: state.points.iter().map(SavedPoint::of).collect(),
+                iteration: state.iteration,
+                done: state.done,
+                next_eval: state.next_eval,
+                gradient_steps: state.gradient_steps,
+                wall_seconds: wall_seconds.to_bits(),
+            },
+        )?;
+        Ok(ck)
+    }
 }
 
 fn run_mtppo(
@@ -699,125 +884,61 @@ fn run_mtppo(
     seed: u64,
     cell: Option<&Cell<'_>>,
 ) -> Result<JobCurve> {
-    let started = Instant::now();
-    let env0 = make(&split.train[0])?;
-    let mut mt = MtPpo::new(
-        config.mtppo.clone(),
-        split.train.clone(),
-        env0.observation_space(),
-        env0.action_space(),
-        derive_seed(seed, &[STREAM_MTPPO]),
-    )?;
-    let steps = config.mtppo.ppo.num_steps;
-    let per_iter = (mt.num_envs() * steps) as u64;
-    let iterations = (config.total_steps / per_iter).max(1);
-    mt.ppo_mut().anneal_over(iterations);
-    let ept = config.mtppo.envs_per_task;
-    let train = &split.train;
-    let mut vec = mt.make_vec_env(|i| make(&train[i / ept]), 1)?;
-    let episodes = config.eval_episodes;
-    let max_steps = config.max_episode_steps;
-    let eval_at = |mt: &mut MtPpo, point: u64| {
-        evaluate_all(split, make, seed, point, |env, id, s| {
-            Ok(mt.evaluate(env, id, episodes, s, max_steps)?.mean_return)
-        })
-    };
-    let ck = match cell {
-        Some(c) => c.load()?,
-        None => None,
-    };
-    let (mut points, mut start, mut done, mut next_eval, mut gradient_steps, wall_before) =
-        match &ck {
-            None => {
-                let per_task = eval_at(&mut mt, 0)?;
-                let first = EvalPoint {
-                    env_steps: 0,
-                    eval_return: mean(&per_task),
-                    per_task,
-                    train_return: f64::NAN,
-                };
-                (vec![first], 0, 0u64, config.eval_every, 0, 0.0)
-            }
-            Some(ck) => {
-                *mt.ppo_mut() = Ppo::load(ck, "ppo", vec.observation_space(), vec.action_space())?;
-                vec.restore(&ck.json::<VecEnvSnapshot>("vec_env")?)?;
-                let p: PpoProgress = ck.json("progress")?;
-                (
-                    p.points.iter().map(SavedPoint::restore).collect(),
-                    p.iteration,
-                    p.done,
-                    p.next_eval,
-                    p.gradient_steps,
-                    f64::from_bits(p.wall_seconds),
-                )
-            }
-        };
-    let mut board = match cell {
-        Some(c) => Some(c.board("mtppo", seed, &points, &[])?),
-        None => None,
-    };
+    let mut sitting = Sitting::begin(cell);
+    let mut l = PpoLearner::new(config, split, make, seed)?;
+    let eval = Evaluator::new(config, split, make, seed);
     let mut recent = Vec::new();
-    while start < iterations {
-        let it = start;
-        start += 1;
-        if let Some(s) = cell.and_then(|c| c.cells.stop_after)
-            && done >= s
+    let mut st = match sitting.resume()? {
+        // The point before training has no training episodes (its train return is NaN).
+        None => PpoState {
+            points: vec![eval.mtppo_point(&mut l.mt, 0, 0, &mut recent)?],
+            iteration: 0,
+            done: 0,
+            next_eval: config.eval_every,
+            gradient_steps: 0,
+        },
+        Some(ck) => {
+            let (st, wall_before) = l.resume(&ck)?;
+            sitting.before = wall_before;
+            st
+        }
+    };
+    let mut board = match cell {
+        Some(c) => Some(c.board("mtppo", seed, &st.points, &[])?),
+        None => None,
+    };
+    while st.iteration < l.iterations {
+        let last = st.iteration + 1 == l.iterations;
+        st.iteration += 1;
+        if let Some(s) = sitting.stop_after()
+            && st.done >= s
         {
-            return Err(stopped(done));
+            return Err(stopped(st.done));
         }
-        let buf = mt.collect(&mut vec, steps)?;
+        let buf = l.mt.collect(&mut l.vec, l.steps)?;
         recent.extend(buf.episodes.iter().map(|e| e.episode_return));
-        let st = mt.update(&buf)?;
-        gradient_steps += st.minibatches as u64;
-        done += per_iter;
-        if done >= next_eval || it + 1 == iterations {
-            while next_eval <= done {
-                next_eval += config.eval_every;
-            }
-            let per_task = eval_at(&mut mt, points.len() as u64)?;
-            points.push(EvalPoint {
-                env_steps: done,
-                eval_return: mean(&per_task),
-                per_task,
-                train_return: mean(&recent),
-            });
-            recent.clear();
-            if let Some(b) = &mut board {
-                b.push(&points, &[])?;
-            }
-            if let Some(c) = cell
-                && it + 1 < iterations
-                && c.due(points.len())
-            {
-                let mut ck = Checkpoint::new();
-                mt.ppo().save(&mut ck, "ppo")?;
-                ck.set_json("vec_env", &vec.snapshot()?)?;
-                ck.set_json(
-                    "progress",
-                    &PpoProgress {
-                        points: points.iter().map(SavedPoint::of).collect(),
-                        iteration: start,
-                        done,
-                        next_eval,
-                        gradient_steps,
-                        wall_seconds: (wall_before + started.elapsed().as_secs_f64()).to_bits(),
-                    },
-                )?;
-                c.save(ck)?;
-            }
+        st.gradient_steps += l.mt.update(&buf)?.minibatches as u64;
+        st.done += l.per_iter;
+        if st.done < st.next_eval && !last {
+            continue;
         }
+        while st.next_eval <= st.done {
+            st.next_eval += config.eval_every;
+        }
+        let point = eval.mtppo_point(&mut l.mt, st.points.len() as u64, st.done, &mut recent)?;
+        st.points.push(point);
+        if let Some(b) = &mut board {
+            b.push(&st.points, &[])?;
+        }
+        sitting.checkpoint_if_due(last, st.points.len(), |wall| l.checkpoint(&st, wall))?;
     }
-    if let Some(c) = cell {
-        let mut ck = Checkpoint::new();
-        mt.ppo().save(&mut ck, "ppo")?;
-        c.save_policy(ck)?;
-    }
+    sitting.keep_policy(|ck| l.mt.ppo().save(ck, "ppo"))?;
     Ok(JobCurve {
         method: "mtppo".into(),
         seed,
-        points,
-        gradient_steps,
-        wall_seconds: wall_before + started.elapsed().as_secs_f64(),
+        points: st.points,
+        gradient_steps: st.gradient_steps,
+        wall_seconds: sitting.wall_seconds(),
         adaptation: Vec::new(),
     })
 }

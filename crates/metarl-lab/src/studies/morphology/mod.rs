@@ -597,6 +597,31 @@ pub fn run_with(
     make: &MakeEnv<'_>,
     opts: &MorphologyOptions,
 ) -> Result<MorphologySummary> {
+    check_inputs(config, split, make, opts)?;
+    let run = open_run(config, opts)?;
+    let cells = Cells::open(&run, config, opts)?;
+    let jobs: Vec<(String, u64)> = families(config)
+        .iter()
+        .flat_map(|m| config.seeds.iter().map(move |&s| (m.to_string(), s)))
+        .collect();
+    let threads = opts.run.threads.min(jobs.len());
+    if !opts.run.quiet {
+        announce(config, &cells, &run, threads);
+    }
+    let started = Instant::now();
+    let curves = run_cells(config, split, make, &cells, &jobs, threads, opts.run.quiet)?;
+    let wall = started.elapsed().as_secs_f64();
+    write_study(&run, config, split, curves, wall, threads)
+}
+
+/// Checks what the study is given before any work: the config, a usable task split, the
+/// options, and every task's environment (one built per task, so a bad task fails now).
+fn check_inputs(
+    config: &MorphologyConfig,
+    split: &TaskSplit,
+    make: &MakeEnv<'_>,
+    opts: &MorphologyOptions,
+) -> Result<()> {
     config.validate()?;
     if split.train.is_empty() || split.eval.is_empty() || split.eval.len() != split.eval_ids.len() {
         return Err(Error::invalid(
@@ -611,44 +636,54 @@ pub fn run_with(
     }
     at_least("--threads", opts.run.threads as u64, 1)?;
     at_least("--checkpoint-every", opts.checkpoint_every as u64, 1)?;
-    // Build one environment per task up front, so a bad task fails before any work.
     for t in split.train.iter().chain(&split.eval) {
         make(t)?;
     }
-    let run = open_run(config, opts)?;
-    let cells = Cells::open(&run, config, opts)?;
-    let jobs: Vec<(String, u64)> = families(config)
-        .iter()
-        .flat_map(|m| config.seeds.iter().map(move |&s| (m.to_string(), s)))
-        .collect();
-    if !opts.run.quiet {
-        eprintln!(
-            "morphology {} on {} ({} preset): {} methods x {} seeds, {} training env steps each, \
-             on {} threads",
-            config.experiment,
-            config.env,
-            config.preset,
-            config.methods.len(),
-            config.seeds.len(),
-            config.total_steps,
-            opts.run.threads.min(jobs.len())
-        );
-        eprintln!(
-            "  live curves: tensorboard --logdir {}; progress: metarl study morphology \
-             --status {}",
-            cells.board_root().display(),
-            run.path.display()
-        );
-    }
-    let started = Instant::now();
+    Ok(())
+}
+
+/// The lines a study starts with at a terminal: what runs, and where to watch it.
+fn announce(config: &MorphologyConfig, cells: &Cells, run: &RunDir, threads: usize) {
+    eprintln!(
+        "morphology {} on {} ({} preset): {} methods x {} seeds, {} training env steps each, \
+         on {} threads",
+        config.experiment,
+        config.env,
+        config.preset,
+        config.methods.len(),
+        config.seeds.len(),
+        config.total_steps,
+        threads
+    );
+    eprintln!(
+        "  live curves: tensorboard --logdir {}; progress: metarl study morphology \
+         --status {}",
+        cells.board_root().display(),
+        run.path.display()
+    );
+}
+
+/// Runs the (family, seed) cells `jobs` on `threads` workers, each taking the next cell not
+/// yet taken; returns their curves in the order of `jobs` (each cell writes only its own
+/// slot, so the order does not depend on which worker ran what). A failed cell fails the
+/// study (the first in `jobs` order), after every cell has run.
+fn run_cells(
+    config: &MorphologyConfig,
+    split: &TaskSplit,
+    make: &MakeEnv<'_>,
+    cells: &Cells,
+    jobs: &[(String, u64)],
+    threads: usize,
+    quiet: bool,
+) -> Result<Vec<JobCurve>> {
     let results: Vec<Mutex<Option<Result<Vec<JobCurve>>>>> =
         jobs.iter().map(|_| Mutex::new(None)).collect();
     let next = AtomicUsize::new(0);
     // A bar over the (method, seed) cells for a person at a terminal; the lines below are
     // printed above it.
-    let bar = metarl_records::progress::bar(jobs.len() as u64, "cells", opts.run.quiet);
+    let bar = metarl_records::progress::bar(jobs.len() as u64, "cells", quiet);
     std::thread::scope(|scope| {
-        for _ in 0..opts.run.threads.min(jobs.len()) {
+        for _ in 0..threads {
             scope.spawn(|| {
                 loop {
                     let j = next.fetch_add(1, Ordering::SeqCst);
@@ -657,20 +692,8 @@ pub fn run_with(
                     };
                     let r = cells.run(config, split, make, method, *seed);
                     bar.inc(1);
-                    if !opts.run.quiet {
-                        bar.suspend(|| match &r {
-                            Ok(cs) => {
-                                for c in cs {
-                                    eprintln!(
-                                        "  {} seed {seed}: final eval return {:.1} ({:.0} s)",
-                                        c.method,
-                                        c.points.last().map_or(f64::NAN, |p| p.eval_return),
-                                        c.wall_seconds
-                                    );
-                                }
-                            }
-                            Err(e) => eprintln!("  {method} seed {seed}: {e}"),
-                        });
+                    if !quiet {
+                        bar.suspend(|| say_cell(method, *seed, &r));
                     }
                     if let Ok(mut slot) = results[j].lock() {
                         *slot = Some(r);
@@ -681,14 +704,43 @@ pub fn run_with(
     });
     bar.finish_and_clear();
     let mut curves = Vec::with_capacity(jobs.len());
-    for (slot, (m, s)) in results.into_iter().zip(&jobs) {
+    for (slot, (m, s)) in results.into_iter().zip(jobs) {
         let r = slot
             .into_inner()
             .map_err(|_| Error::Other(format!("job {m} seed {s}: a worker panicked")))?
             .ok_or_else(|| Error::Other(format!("job {m} seed {s} did not run")))?;
         curves.extend(r?);
     }
-    let wall = started.elapsed().as_secs_f64();
+    Ok(curves)
+}
+
+/// The line of a cell that has run: each curve's final evaluation, or the cell's error.
+fn say_cell(method: &str, seed: u64, r: &Result<Vec<JobCurve>>) {
+    match r {
+        Ok(cs) => {
+            for c in cs {
+                eprintln!(
+                    "  {} seed {seed}: final eval return {:.1} ({:.0} s)",
+                    c.method,
+                    c.points.last().map_or(f64::NAN, |p| p.eval_return),
+                    c.wall_seconds
+                );
+            }
+        }
+        Err(e) => eprintln!("  {method} seed {seed}: {e}"),
+    }
+}
+
+/// The study's files from all cells' curves (`metrics.csv`, `curve.csv`, the figure,
+/// `summary.json`, `report.md`); returns the summary.
+fn write_study(
+    run: &RunDir,
+    config: &MorphologyConfig,
+    split: &TaskSplit,
+    curves: Vec<JobCurve>,
+    wall_seconds: f64,
+    threads: usize,
+) -> Result<MorphologySummary> {
     let agg: Vec<MethodCurve> = config
         .methods
         .iter()
@@ -700,8 +752,8 @@ pub fn run_with(
         .zip(&agg)
         .map(|(m, a)| method_result(m, a, &curves, config.total_steps))
         .collect();
-    write_metrics(&run, &curves)?;
-    write_curve(&run, &agg)?;
+    write_metrics(run, &curves)?;
+    write_curve(run, &agg)?;
     plot(config, &agg).save_png(&run.file("return_vs_steps.png"))?;
     let summary = MorphologySummary {
         study: "morphology".into(),
@@ -714,8 +766,8 @@ pub fn run_with(
         results,
         curves: agg,
         jobs: curves,
-        wall_seconds: wall,
-        threads: opts.run.threads.min(jobs.len()),
+        wall_seconds,
+        threads,
         run_dir: run.path.clone(),
     };
     run.write_summary(&summary)?;

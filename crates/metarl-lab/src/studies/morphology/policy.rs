@@ -10,11 +10,11 @@ use super::{body_env, split_for};
 use metarl_algos::mtppo::MtPpo;
 use metarl_algos::ppo::Ppo;
 use metarl_core::vec_env::ActionBatch;
-use metarl_core::{Error, Result, Task};
+use metarl_core::{Env, Error, Result, Task};
 use metarl_meta::mql::{ContextPolicy, Mql};
 use metarl_nn::Checkpoint;
 use serde::Serialize;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// A cell's trained policy (the one a finished cell kept, or a running cell's learner at its
 /// last checkpoint), stepped by hand (to draw or inspect an episode):
@@ -110,32 +110,7 @@ pub fn load_cell_policy_with(
             format!("an evaluation task index below {}", split.eval.len()),
         ));
     }
-    let cells_dir = dir.join(CELLS);
-    // A finished cell's policy, else a running cell's last checkpoint (the learner as it was
-    // then, to watch a long run's progress).
-    let policy_file = cells_dir.join(format!("{cell}{POLICY_SUFFIX}"));
-    let checkpoint = cells_dir.join(format!("{cell}.safetensors"));
-    let (path, finished) = if policy_file.is_file() {
-        (policy_file, true)
-    } else if checkpoint.is_file() {
-        (checkpoint, false)
-    } else {
-        let why = if cells_dir.join(format!("{cell}.json")).is_file() {
-            format!(
-                "it finished before metarl kept the policies of finished cells; delete \
-                 {}/{cell}.json and `metarl study morphology --resume {}` trains it again (the \
-                 same bits)",
-                cells_dir.display(),
-                dir.display()
-            )
-        } else {
-            "it has not started (or not reached its first checkpoint)".to_string()
-        };
-        return Err(Error::Usage(format!(
-            "cell {cell} of {} has no trained policy: {why}",
-            dir.display()
-        )));
-    };
+    let (path, finished) = policy_file(dir, cell)?;
     let ck = Checkpoint::load(&path)?;
     if ck.require_meta("config")? != metarl_records::config::to_toml_string(&config)? {
         return Err(Error::Corrupt {
@@ -151,36 +126,7 @@ pub fn load_cell_policy_with(
             mql.counters().global_step,
         )
     } else {
-        let mt = MtPpo::new(
-            config.mtppo.clone(),
-            split.train.clone(),
-            env0.observation_space(),
-            env0.action_space(),
-            0,
-        )?;
-        let task_id = match (config.mtppo.task_id, split.eval_ids[task]) {
-            (false, _) => None,
-            (true, Some(id)) => {
-                let mut v = vec![0.0; split.train.len()];
-                v[id] = 1.0;
-                Some(v)
-            }
-            (true, None) => {
-                return Err(Error::Usage(
-                    "this MT-PPO policy observes task ids; the evaluation task has none".into(),
-                ));
-            }
-        };
-        let seen = mt.prepare_env(make(&split.train[0])?, 0)?;
-        let ppo = Ppo::load(&ck, "ppo", seen.observation_space(), seen.action_space())?;
-        let steps = ppo.counters().global_step;
-        (
-            CellPolicy::MtPpo {
-                ppo: Box::new(ppo),
-                task_id,
-            },
-            steps,
-        )
+        load_mtppo(&ck, &config, split, make, env0.as_ref(), task)?
     };
     Ok((
         config,
@@ -190,6 +136,79 @@ pub fn load_cell_policy_with(
             finished,
         },
     ))
+}
+
+/// The file holding cell `cell`'s policy, and whether the cell had finished: a finished
+/// cell's kept policy, else a running cell's last checkpoint (the learner as it was then, to
+/// watch a long run's progress). Without either, an error saying why.
+fn policy_file(dir: &Path, cell: &str) -> Result<(PathBuf, bool)> {
+    let cells_dir = dir.join(CELLS);
+    let policy_file = cells_dir.join(format!("{cell}{POLICY_SUFFIX}"));
+    let checkpoint = cells_dir.join(format!("{cell}.safetensors"));
+    if policy_file.is_file() {
+        return Ok((policy_file, true));
+    }
+    if checkpoint.is_file() {
+        return Ok((checkpoint, false));
+    }
+    let why = if cells_dir.join(format!("{cell}.json")).is_file() {
+        format!(
+            "it finished before metarl kept the policies of finished cells; delete \
+             {}/{cell}.json and `metarl study morphology --resume {}` trains it again (the \
+             same bits)",
+            cells_dir.display(),
+            dir.display()
+        )
+    } else {
+        "it has not started (or not reached its first checkpoint)".to_string()
+    };
+    Err(Error::Usage(format!(
+        "cell {cell} of {} has no trained policy: {why}",
+        dir.display()
+    )))
+}
+
+/// An MT-PPO cell's policy from checkpoint `ck` (`env0` runs a training task), with the task
+/// id of evaluation task `task` if the policy observes ids; and the training env steps
+/// behind it.
+fn load_mtppo(
+    ck: &Checkpoint,
+    config: &MorphologyConfig,
+    split: &TaskSplit,
+    make: &MakeEnv<'_>,
+    env0: &dyn Env,
+    task: usize,
+) -> Result<(CellPolicy, u64)> {
+    // Only to wrap an environment as the cell's learner saw it (a task id appended when
+    // observed), for the spaces `Ppo::load` checks the checkpoint against.
+    let mt = MtPpo::new(
+        config.mtppo.clone(),
+        split.train.clone(),
+        env0.observation_space(),
+        env0.action_space(),
+        0,
+    )?;
+    let task_id = match (config.mtppo.task_id, split.eval_ids[task]) {
+        (false, _) => None,
+        (true, Some(id)) => {
+            let mut v = vec![0.0; split.train.len()];
+            v[id] = 1.0;
+            Some(v)
+        }
+        (true, None) => {
+            return Err(Error::Usage(
+                "this MT-PPO policy observes task ids; the evaluation task has none".into(),
+            ));
+        }
+    };
+    let seen = mt.prepare_env(make(&split.train[0])?, 0)?;
+    let ppo = Ppo::load(ck, "ppo", seen.observation_space(), seen.action_space())?;
+    let steps = ppo.counters().global_step;
+    let policy = CellPolicy::MtPpo {
+        ppo: Box::new(ppo),
+        task_id,
+    };
+    Ok((policy, steps))
 }
 
 /// Where a loaded cell policy comes from.

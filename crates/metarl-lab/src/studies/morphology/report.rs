@@ -340,8 +340,28 @@ pub fn seed_claim(env: &str, experiment: &str) -> &'static str {
     }
 }
 
+/// `report.md`: the setup, the results table, who wins, the seed's claim and whether this run
+/// agrees with it.
 pub(super) fn report(config: &MorphologyConfig, s: &MorphologySummary) -> String {
     let mut r = String::new();
+    report_setup(&mut r, config, s);
+    report_table(&mut r, s);
+    let _ = writeln!(r, "## Who wins\n");
+    report_leader(&mut r, s);
+    report_adaptation(&mut r, config, s);
+    let _ = writeln!(r, "## The seed\n\n{}\n", seed_claim(&s.env, &s.experiment));
+    let _ = writeln!(r, "{}\n", agreement(s));
+    let _ = writeln!(
+        r,
+        "Every evaluation is in `metrics.csv`, the aggregated curves in `curve.csv`, per-job \
+         figures in `summary.json`."
+    );
+    r
+}
+
+/// The report's title, the tasks (by leg scale), the budget and evaluation settings, and the
+/// figure.
+fn report_setup(r: &mut String, config: &MorphologyConfig, s: &MorphologySummary) {
     let _ = writeln!(
         r,
         "# morphology: {} on {} ({} preset)\n",
@@ -382,6 +402,10 @@ pub(super) fn report(config: &MorphologyConfig, s: &MorphologySummary) -> String
         if config.mtppo.task_id { "yes" } else { "no" }
     );
     let _ = writeln!(r, "![return vs env steps](return_vs_steps.png)\n");
+}
+
+/// The table of every method's figures.
+fn report_table(r: &mut String, s: &MorphologySummary) {
     let _ = writeln!(
         r,
         "| method | before training | final (seed range) | last quarter | mean over curve | wall time | env steps/s |\n| --- | --- | --- | --- | --- | --- | --- |"
@@ -402,7 +426,11 @@ pub(super) fn report(config: &MorphologyConfig, s: &MorphologySummary) -> String
         );
     }
     r.push('\n');
-    let _ = writeln!(r, "## Who wins\n");
+}
+
+/// Who leads over the last quarter of training, by how much and whether the seeds settle it,
+/// and who learns fastest; with one method, what it learned.
+fn report_leader(r: &mut String, s: &MorphologySummary) {
     let mut sorted: Vec<&MethodResult> = s.results.iter().collect();
     sorted.sort_by(|a, b| b.late_return.total_cmp(&a.late_return));
     if sorted.len() >= 2 {
@@ -449,6 +477,11 @@ pub(super) fn report(config: &MorphologyConfig, s: &MorphologySummary) -> String
             a.late_return - a.initial_return
         );
     }
+}
+
+/// Zero-shot with both MQL and TD3-context: what adaptation added (the same learner with and
+/// without it) and the adaptations' mean ESS.
+fn report_adaptation(r: &mut String, config: &MorphologyConfig, s: &MorphologySummary) {
     let get = |m: &str| s.results.iter().find(|x| x.method == m);
     if let (Some(a), Some(b)) = (get("mql"), get("td3-context")) {
         if config.zero_shot() {
@@ -469,14 +502,6 @@ pub(super) fn report(config: &MorphologyConfig, s: &MorphologySummary) -> String
             );
         }
     }
-    let _ = writeln!(r, "## The seed\n\n{}\n", seed_claim(&s.env, &s.experiment));
-    let _ = writeln!(r, "{}\n", agreement(s));
-    let _ = writeln!(
-        r,
-        "Every evaluation is in `metrics.csv`, the aggregated curves in `curve.csv`, per-job \
-         figures in `summary.json`."
-    );
-    r
 }
 
 /// Whether this run agrees with the seed's claim, stated from the numbers (never tuned).
