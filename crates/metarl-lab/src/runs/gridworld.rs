@@ -589,12 +589,17 @@ pub fn compare_exploration(
     let world = &base.world;
     let judge = Judge::new(world);
     let (opt, _, _) = expected_return(world, &judge.solution().policy, world.params.max_steps);
-    let n = base.config.episodes;
     let mut is_door = vec![false; world.n_states()];
     for s in doorways(world) {
         is_door[s] = true;
     }
     let has_door = is_door.contains(&true);
+    let arena = Arena {
+        base,
+        is_door,
+        optimal_return: opt,
+        seeds,
+    };
     let mut out = Vec::new();
     let pb = progress::bar(3 * seeds, "runs", quiet);
     for strategy in [
@@ -602,73 +607,135 @@ pub fn compare_exploration(
         Exploration::Boltzmann,
         Exploration::Ucb,
     ] {
-        let (mut first_sum, mut never, mut opt_sum, mut ret_sum) = (0.0, 0, 0.0, 0.0);
-        let (mut door_sum, mut door_never, mut door_steps_sum) = (0.0, 0, 0.0);
+        let mut tally = Tally::default();
         for seed in 0..seeds {
-            let exploration = ExplorationConfig {
-                strategy,
-                ..base.config.exploration.clone()
-            };
-            let mut l = TabularLearner::new(
-                world,
-                base.config.algo,
-                base.config.learner.clone(),
-                exploration,
-                seed,
-            )?;
-            let (mut first, mut optimal_at, mut door_at) = (None, None, None);
-            let (mut steps, mut door_step) = (0u64, None);
-            for e in 0..n {
-                let st = l.run_episode(world, n, |u| {
-                    steps += 1;
-                    if door_step.is_none() && is_door[u.next] {
-                        door_step = Some(steps);
-                    }
-                });
-                if door_step.is_some() && door_at.is_none() {
-                    door_at = Some(e + 1);
-                }
-                ret_sum += st.ret / (n * seeds) as f64;
-                if first.is_none()
-                    && st.end == EpisodeEnd::Terminated
-                    && world.cell_type(st.last_state) == Cell::Goal
-                {
-                    first = Some(e + 1);
-                }
-                if optimal_at.is_none() && first.is_some() {
-                    let (r, _, _) =
-                        expected_return(world, &l.greedy_policy(), world.params.max_steps);
-                    if r >= opt - 1e-9 * opt.abs().max(1.0) {
-                        optimal_at = Some(e + 1);
-                    }
-                }
-            }
-            if first.is_none() {
-                never += 1;
-            }
-            if door_at.is_none() {
-                door_never += 1;
-            }
-            door_sum += door_at.unwrap_or(n + 1) as f64;
-            door_steps_sum += door_step.unwrap_or(steps) as f64;
-            first_sum += first.unwrap_or(n + 1) as f64;
-            opt_sum += optimal_at.unwrap_or(n + 1) as f64;
+            let run = arena.run(strategy, seed, &mut tally.ret_sum)?;
+            tally.add(&run, base.config.episodes);
             pb.inc(1);
         }
-        out.push(ExplorationResult {
-            strategy,
-            seeds,
-            mean_first_success: first_sum / seeds as f64,
-            never_succeeded: never,
-            mean_episodes_to_optimal: opt_sum / seeds as f64,
-            mean_first_doorway: has_door.then(|| door_sum / seeds as f64),
-            mean_steps_to_doorway: has_door.then(|| door_steps_sum / seeds as f64),
-            never_found_doorway: has_door.then_some(door_never),
-            mean_return: ret_sum,
-        });
+        out.push(tally.result(strategy, seeds, has_door));
     }
     pb.finish_and_clear();
     Ok(out)
+}
+
+/// What [`compare_exploration`] runs every strategy and seed on: the world and learner
+/// settings, which states are doorways, and the optimal policy's exact expected return.
+struct Arena<'a> {
+    base: &'a Resolved,
+    is_door: Vec<bool>,
+    optimal_return: f64,
+    /// Seeds per strategy (the mean return is over all of them).
+    seeds: u64,
+}
+
+/// What one seed's run found: the first episode (1-based) that reached a goal, after which
+/// the greedy policy was optimal, and that stepped into a doorway; the env steps up to and
+/// including the first step into a doorway, and in all.
+struct SeedRun {
+    first: Option<u64>,
+    optimal_at: Option<u64>,
+    door_at: Option<u64>,
+    door_step: Option<u64>,
+    steps: u64,
+}
+
+impl Arena<'_> {
+    /// One seed's run of `strategy`; adds each episode's share of the mean return to
+    /// `ret_sum` as it goes (so the sum runs in episode order over all seeds).
+    fn run(&self, strategy: Exploration, seed: u64, ret_sum: &mut f64) -> Result<SeedRun> {
+        let (world, n, seeds) = (&self.base.world, self.base.config.episodes, self.seeds);
+        let opt = self.optimal_return;
+        let exploration = ExplorationConfig {
+            strategy,
+            ..self.base.config.exploration.clone()
+        };
+        let mut l = TabularLearner::new(
+            world,
+            self.base.config.algo,
+            self.base.config.learner.clone(),
+            exploration,
+            seed,
+        )?;
+        let (mut first, mut optimal_at, mut door_at) = (None, None, None);
+        let (mut steps, mut door_step) = (0u64, None);
+        for e in 0..n {
+            let st = l.run_episode(world, n, |u| {
+                steps += 1;
+                if door_step.is_none() && self.is_door[u.next] {
+                    door_step = Some(steps);
+                }
+            });
+            if door_step.is_some() && door_at.is_none() {
+                door_at = Some(e + 1);
+            }
+            *ret_sum += st.ret / (n * seeds) as f64;
+            if first.is_none()
+                && st.end == EpisodeEnd::Terminated
+                && world.cell_type(st.last_state) == Cell::Goal
+            {
+                first = Some(e + 1);
+            }
+            if optimal_at.is_none() && first.is_some() {
+                let (r, _, _) = expected_return(world, &l.greedy_policy(), world.params.max_steps);
+                if r >= opt - 1e-9 * opt.abs().max(1.0) {
+                    optimal_at = Some(e + 1);
+                }
+            }
+        }
+        Ok(SeedRun {
+            first,
+            optimal_at,
+            door_at,
+            door_step,
+            steps,
+        })
+    }
+}
+
+/// One strategy's figures summed over its seeds, in seed order; a run that never got there
+/// counts as `episodes + 1` episodes (or all its steps).
+#[derive(Default)]
+struct Tally {
+    first_sum: f64,
+    never: u64,
+    opt_sum: f64,
+    /// The mean training return itself, summed per episode ([`Arena::run`]).
+    ret_sum: f64,
+    door_sum: f64,
+    door_never: u64,
+    door_steps_sum: f64,
+}
+
+impl Tally {
+    /// Counts one seed's run of `n` episodes.
+    fn add(&mut self, run: &SeedRun, n: u64) {
+        if run.first.is_none() {
+            self.never += 1;
+        }
+        if run.door_at.is_none() {
+            self.door_never += 1;
+        }
+        self.door_sum += run.door_at.unwrap_or(n + 1) as f64;
+        self.door_steps_sum += run.door_step.unwrap_or(run.steps) as f64;
+        self.first_sum += run.first.unwrap_or(n + 1) as f64;
+        self.opt_sum += run.optimal_at.unwrap_or(n + 1) as f64;
+    }
+
+    /// The means over `seeds` seeds (the doorway's only where the world `has_door`).
+    fn result(&self, strategy: Exploration, seeds: u64, has_door: bool) -> ExplorationResult {
+        ExplorationResult {
+            strategy,
+            seeds,
+            mean_first_success: self.first_sum / seeds as f64,
+            never_succeeded: self.never,
+            mean_episodes_to_optimal: self.opt_sum / seeds as f64,
+            mean_first_doorway: has_door.then(|| self.door_sum / seeds as f64),
+            mean_steps_to_doorway: has_door.then(|| self.door_steps_sum / seeds as f64),
+            never_found_doorway: has_door.then_some(self.door_never),
+            mean_return: self.ret_sum,
+        }
+    }
 }
 
 #[cfg(test)]

@@ -584,43 +584,70 @@ fn drive(
         history.push(row.clone());
         // Checkpoint before reporting: a later failure leaves this iteration on disk.
         save_theta(&run.path, learner.theta())?;
-        save_checkpoint(
-            run,
-            config,
-            learner.as_ref(),
-            &history,
-            wall_before + start.elapsed().as_secs_f64(),
-        )?;
+        let wall = wall_before + start.elapsed().as_secs_f64();
+        save_checkpoint(run, config, learner.as_ref(), &history, wall)?;
         metrics.log(row.iteration, &row_values(&row))?;
         metrics.flush()?;
         bar.inc(1);
         if !opts.quiet && bar.is_hidden() {
-            eprintln!(
-                "[meta-train] {} iteration {}/{}: success {}, {:.2} s",
-                learner.name(),
-                row.iteration + 1,
-                config.iterations,
-                row.success_rate
-                    .map_or_else(|| "-".to_string(), |s| format!("{:.0} %", 100.0 * s)),
-                row.seconds
-            );
+            say_iteration(learner.name(), &row, config.iterations);
         }
     }
     bar.finish_and_clear();
     metrics.flush()?;
-    let done = learner.iteration();
     let wall = wall_before + start.elapsed().as_secs_f64();
-    let summary = MetaTrainSummary {
+    let summary = summarize(
+        run,
+        config,
+        learner.as_ref(),
+        exec,
+        history,
+        error.as_ref(),
+        wall,
+    );
+    run.write_summary(&summary)?;
+    match error {
+        Some(e) => Err(stopped_by(run, summary.iterations, e)),
+        None => Ok(summary),
+    }
+}
+
+/// The line an iteration prints when there is no bar (logs, pipes, the Python driver).
+fn say_iteration(method: &str, row: &IterationRow, iterations: u64) {
+    eprintln!(
+        "[meta-train] {} iteration {}/{}: success {}, {:.2} s",
+        method,
+        row.iteration + 1,
+        iterations,
+        row.success_rate
+            .map_or_else(|| "-".to_string(), |s| format!("{:.0} %", 100.0 * s)),
+        row.seconds
+    );
+}
+
+/// `summary.json` of the run as it stands after [`drive`]: complete, stopped early, or
+/// stopped by `error`.
+fn summarize(
+    run: &RunDir,
+    config: &MetaTrainConfig,
+    learner: &dyn MetaLearner,
+    exec: &dyn Executor,
+    history: Vec<IterationRow>,
+    error: Option<&Error>,
+    wall_seconds: f64,
+) -> MetaTrainSummary {
+    let done = learner.iteration();
+    MetaTrainSummary {
         method: learner.name().to_string(),
         executor: exec.name(),
         seed: config.seed,
         iterations: done,
         complete: done == config.iterations,
-        error: error.as_ref().map(|e| e.to_string()),
+        error: error.map(|e| e.to_string()),
         theta_fingerprint: format!("{:016x}", learner.theta().fingerprint()),
         env_steps: learner.counts().env_steps,
         jobs: learner.counts().jobs,
-        wall_seconds: wall,
+        wall_seconds,
         seconds_per_iteration: if history.is_empty() {
             0.0
         } else {
@@ -628,17 +655,18 @@ fn drive(
         },
         history,
         run_dir: run.path.clone(),
-    };
-    run.write_summary(&summary)?;
-    match error {
-        Some(e) => Err(Error::Other(format!(
-            "meta-training stopped at iteration {done} ({done} completed iterations are \
-             checkpointed in {}; continue with --resume {}): {e}",
-            run.file(CHECKPOINT).display(),
-            run.path.display()
-        ))),
-        None => Ok(summary),
     }
+}
+
+/// The error of a run that `e` stopped in iteration `done` (0-based: `done` iterations are
+/// complete), saying what is kept and how to continue.
+fn stopped_by(run: &RunDir, done: u64, e: Error) -> Error {
+    Error::Other(format!(
+        "meta-training stopped at iteration {done} ({done} completed iterations are \
+         checkpointed in {}; continue with --resume {}): {e}",
+        run.file(CHECKPOINT).display(),
+        run.path.display()
+    ))
 }
 
 fn save_theta(dir: &Path, theta: &MetaParams) -> Result<()> {

@@ -614,6 +614,116 @@ fn strip_threads(c: &TrainConfig) -> TrainConfig {
     }
 }
 
+/// The learner and progress a checkpoint holds (its batch of environments restored into
+/// `vec`); the checkpoint must have been written with this config but for `threads`.
+fn resume_learner(
+    run: &RunDir,
+    config: &TrainConfig,
+    ck: &Checkpoint,
+    vec: &mut VecEnv,
+) -> Result<(Box<dyn Learner>, RunState)> {
+    let saved = ck.require_meta("config")?;
+    if saved != metarl_records::config::to_toml_string(&strip_threads(config))? {
+        return Err(Error::Usage(format!(
+            "{}: the checkpoint was written with a different configuration than {}; \
+             a resumed run must keep its config (only --threads may change)",
+            ck.source().display(),
+            run.file("config.toml").display()
+        )));
+    }
+    let learner = config
+        .algo
+        .load(ck, vec.observation_space(), vec.action_space())?;
+    let snap: VecEnvSnapshot = ck.json("vec_env")?;
+    vec.restore(&snap)?;
+    Ok((learner, ck.json::<RunState>("run")?))
+}
+
+/// The last (up to) [`RECENT_WINDOW`] training episodes: (return, success).
+struct Recent(VecDeque<(f64, bool)>);
+
+impl Recent {
+    /// The window a checkpoint kept (returns as bit patterns).
+    fn restore(state: &RunState) -> Self {
+        Recent(
+            state
+                .recent
+                .iter()
+                .map(|&(r, s)| (f64::from_bits(r), s))
+                .collect(),
+        )
+    }
+
+    /// The window as a checkpoint keeps it.
+    fn saved(&self) -> Vec<(u64, bool)> {
+        self.0.iter().map(|&(r, s)| (r.to_bits(), s)).collect()
+    }
+
+    fn push(&mut self, ret: f64, success: bool) {
+        self.0.push_back((ret, success));
+        if self.0.len() > RECENT_WINDOW {
+            self.0.pop_front();
+        }
+    }
+
+    /// Mean return (NaN without episodes).
+    fn mean_return(&self) -> f64 {
+        if self.0.is_empty() {
+            f64::NAN
+        } else {
+            self.0.iter().map(|r| r.0).sum::<f64>() / self.0.len() as f64
+        }
+    }
+
+    /// Share of successful episodes (0 without episodes).
+    fn success_rate(&self) -> f64 {
+        self.0.iter().filter(|r| r.1).count() as f64 / self.0.len().max(1) as f64
+    }
+}
+
+/// One iteration of the learner on `vec`, counted in `state` and `recent`; returns its
+/// `metrics.csv` row with the iteration's env steps per second in `charts/SPS`.
+fn iterate(
+    learner: &mut dyn Learner,
+    vec: &mut VecEnv,
+    config: &TrainConfig,
+    state: &mut RunState,
+    recent: &mut Recent,
+) -> Result<Vec<f64>> {
+    let t0 = Instant::now();
+    let before = learner.steps_done();
+    let log = learner.iterate(vec, config.steps_per_iteration())?;
+    state.iteration += 1;
+    state.train_episodes += log.episodes.len() as u64;
+    for e in &log.episodes {
+        recent.push(e.episode_return, e.success);
+    }
+    let after = learner.steps_done();
+    let sps = (after - before) as f64 / t0.elapsed().as_secs_f64().max(1e-9);
+    let mut row = vec![after as f64, state.iteration as f64];
+    row.extend(log.values);
+    // Column 6 is charts/SPS for every learner.
+    row[6] = sps;
+    Ok(row)
+}
+
+/// The deterministic policy's evaluation at the end of a complete run, on a fresh copy of
+/// the environment (episodes seeded from the run's evaluation stream).
+fn final_eval(
+    learner: &mut dyn Learner,
+    config: &TrainConfig,
+    make: &dyn Fn(usize) -> Result<Box<dyn Env>>,
+) -> Result<EvalStats> {
+    let mut env = make(0)?;
+    let max_steps = env.max_episode_steps().unwrap_or(1000);
+    learner.evaluate(
+        env.as_mut(),
+        config.eval_episodes,
+        derive_seed(config.seed, &[STREAM_EVAL]),
+        max_steps,
+    )
+}
+
 fn run_loop(
     run: &RunDir,
     config: &TrainConfig,
@@ -625,34 +735,14 @@ fn run_loop(
     let iterations = config.iterations();
     let (mut learner, mut state) = match &ck {
         None => (new_learner(config, &vec, iterations)?, RunState::default()),
-        Some(ck) => {
-            let saved = ck.require_meta("config")?;
-            if saved != metarl_records::config::to_toml_string(&strip_threads(config))? {
-                return Err(Error::Usage(format!(
-                    "{}: the checkpoint was written with a different configuration than {}; \
-                     a resumed run must keep its config (only --threads may change)",
-                    ck.source().display(),
-                    run.file("config.toml").display()
-                )));
-            }
-            let learner = config
-                .algo
-                .load(ck, vec.observation_space(), vec.action_space())?;
-            let snap: VecEnvSnapshot = ck.json("vec_env")?;
-            vec.restore(&snap)?;
-            (learner, ck.json::<RunState>("run")?)
-        }
+        Some(ck) => resume_learner(run, config, ck, &mut vec)?,
     };
     let mut metrics = Metrics::open(
         &run.path,
         learner.columns().to_vec(),
         ck.as_ref().map(|_| state.iteration),
     )?;
-    let mut recent: VecDeque<(f64, bool)> = state
-        .recent
-        .iter()
-        .map(|&(r, s)| (f64::from_bits(r), s))
-        .collect();
+    let mut recent = Recent::restore(&state);
     let bar = progress::bar(iterations, config.algo.name(), opts.quiet);
     bar.set_position(state.iteration);
     let started = Instant::now();
@@ -662,45 +752,21 @@ fn run_loop(
         if opts.stop_after.is_some_and(|s| state.iteration >= s) {
             break;
         }
-        let t0 = Instant::now();
-        let before = learner.steps_done();
-        let log = learner.iterate(&mut vec, config.steps_per_iteration())?;
-        state.iteration += 1;
-        state.train_episodes += log.episodes.len() as u64;
-        for e in &log.episodes {
-            recent.push_back((e.episode_return, e.success));
-            if recent.len() > RECENT_WINDOW {
-                recent.pop_front();
-            }
-        }
-        let after = learner.steps_done();
-        let sps = (after - before) as f64 / t0.elapsed().as_secs_f64().max(1e-9);
-        let mut row = vec![after as f64, state.iteration as f64];
-        row.extend(log.values);
-        // Column 6 is charts/SPS for every learner.
-        row[6] = sps;
+        let row = iterate(learner.as_mut(), &mut vec, config, &mut state, &mut recent)?;
         metrics.log(&row)?;
         bar.set_position(state.iteration);
         if state.iteration % config.checkpoint_every == 0 || state.iteration == iterations {
-            state.recent = recent.iter().map(|&(r, s)| (r.to_bits(), s)).collect();
+            state.recent = recent.saved();
             save_checkpoint(run, learner.as_ref(), &vec, &state, config)?;
         }
         complete = state.iteration >= iterations;
     }
     bar.finish_and_clear();
     let eval = if complete && config.eval_episodes > 0 {
-        let mut env = make(0)?;
-        let max_steps = env.max_episode_steps().unwrap_or(1000);
-        Some(learner.evaluate(
-            env.as_mut(),
-            config.eval_episodes,
-            derive_seed(config.seed, &[STREAM_EVAL]),
-            max_steps,
-        )?)
+        Some(final_eval(learner.as_mut(), config, make)?)
     } else {
         None
     };
-    let k = recent.len().max(1) as f64;
     let wall = started.elapsed().as_secs_f64();
     let summary = TrainSummary {
         algo: config.algo,
@@ -710,12 +776,8 @@ fn run_loop(
         global_step: learner.steps_done(),
         complete,
         train_episodes: state.train_episodes,
-        recent_return: if recent.is_empty() {
-            f64::NAN
-        } else {
-            recent.iter().map(|r| r.0).sum::<f64>() / k
-        },
-        recent_success_rate: recent.iter().filter(|r| r.1).count() as f64 / k,
+        recent_return: recent.mean_return(),
+        recent_success_rate: recent.success_rate(),
         eval,
         params_fingerprint: hex(learner.fingerprint()),
         wall_seconds: wall,
