@@ -249,90 +249,10 @@ impl GraspConfig {
     /// 1000 samples per task per iteration, 2 epochs, minibatch ~64, task batch 10, 250
     /// pre-training iterations, 400 fine-tuning iterations) or `smoke` (seconds, for tests).
     pub fn preset(name: &str) -> Result<Self> {
-        // Report Table 1 and its code (SB3 defaults where the report is silent): 64x64 tanh
-        // networks, lr 3e-4 constant, entropy 0.01, value coefficient 0.5; 1000 samples,
-        // 2 epochs, minibatch 64. SB3 cuts 1000 samples into 15 x 64 + 40, i.e. 16 gradient
-        // steps per epoch; 15 minibatches here make 15 x 66 + 10, the same 16 steps (the
-        // fairness rules count gradient steps).
-        let paper_ppo = PpoConfig {
-            num_steps: 1000,
-            update_epochs: 2,
-            num_minibatches: 15,
-            ent_coef: 0.01,
-            vf_coef: 0.5,
-            learning_rate: 3e-4,
-            hidden: vec![64, 64],
-            ..PpoConfig::default()
-        };
-        // The report's code: one PPO learn() per task, meta lr 1e-3 (Adam) for all three;
-        // Reptile one task per iteration, multi-headed Reptile the task batch (10) in
-        // parallel, MAML a batch of 10.
-        let paper_pretrain = PretrainConfig {
-            iterations: 250,
-            inner_learning_rate: 1e-3,
-            maml: MamlSettings {
-                inner_iterations: 1,
-                task_batch: 10,
-                meta_lr: 1e-3,
-            },
-            reptile: ReptileSettings {
-                inner_iterations: 1,
-                heads: 1,
-                ramp: false,
-                outer: OuterStep::Adam,
-                meta_lr: 1e-3,
-                beta: 1.0,
-            },
-            mh_reptile: ReptileSettings {
-                inner_iterations: 1,
-                heads: 10,
-                ramp: false,
-                outer: OuterStep::Adam,
-                meta_lr: 1e-3,
-                beta: 1.0,
-            },
-        };
-        let (ppo, pretrain, finetune) = match name {
-            "paper" => (
-                paper_ppo,
-                paper_pretrain,
-                FinetuneConfig {
-                    iterations: 400,
-                    eval_episodes: 1,
-                },
-            ),
-            // The report's per-iteration sizes and learners, with fewer meta-iterations and a
-            // shorter fine-tuning budget.
-            "quick" => (
-                paper_ppo,
-                PretrainConfig {
-                    iterations: 100,
-                    ..paper_pretrain
-                },
-                FinetuneConfig {
-                    iterations: 100,
-                    eval_episodes: 1,
-                },
-            ),
-            "smoke" => {
-                let mut p = paper_pretrain;
-                p.iterations = 3;
-                p.maml.task_batch = 3;
-                p.mh_reptile.heads = 3;
-                (
-                    PpoConfig {
-                        num_steps: 64,
-                        update_epochs: 1,
-                        num_minibatches: 2,
-                        ..paper_ppo
-                    },
-                    p,
-                    FinetuneConfig {
-                        iterations: 2,
-                        eval_episodes: 1,
-                    },
-                )
-            }
+        let sizes = match name {
+            "paper" => paper_sizes(),
+            "quick" => quick_sizes(),
+            "smoke" => smoke_sizes(),
             other => {
                 return Err(Error::invalid(
                     "--preset",
@@ -348,9 +268,9 @@ impl GraspConfig {
             test_tasks: "test".into(),
             num_envs: 1,
             env: EnvSpec::named("reach"),
-            ppo,
-            pretrain,
-            finetune,
+            ppo: sizes.ppo,
+            pretrain: sizes.pretrain,
+            finetune: sizes.finetune,
         })
     }
 
@@ -426,6 +346,112 @@ impl GraspConfig {
                 return Err(Error::invalid("meta-learner", "random", Method::NAMES));
             }
         })
+    }
+}
+
+/// What a preset sets: the PPO of fine-tuning (and of the inner loops), meta-training and
+/// fine-tuning.
+struct PresetSizes {
+    ppo: PpoConfig,
+    pretrain: PretrainConfig,
+    finetune: FinetuneConfig,
+}
+
+/// The report's PPO: Table 1 and its code (SB3 defaults where the report is silent): 64x64
+/// tanh networks, lr 3e-4 constant, entropy 0.01, value coefficient 0.5; 1000 samples, 2
+/// epochs, minibatch 64. SB3 cuts 1000 samples into 15 x 64 + 40, i.e. 16 gradient steps per
+/// epoch; 15 minibatches here make 15 x 66 + 10, the same 16 steps (the fairness rules count
+/// gradient steps).
+fn paper_ppo() -> PpoConfig {
+    PpoConfig {
+        num_steps: 1000,
+        update_epochs: 2,
+        num_minibatches: 15,
+        ent_coef: 0.01,
+        vf_coef: 0.5,
+        learning_rate: 3e-4,
+        hidden: vec![64, 64],
+        ..PpoConfig::default()
+    }
+}
+
+/// The report's meta-training (its code): one PPO learn() per task, meta lr 1e-3 (Adam) for
+/// all three; Reptile one task per iteration, multi-headed Reptile the task batch (10) in
+/// parallel, MAML a batch of 10.
+fn paper_pretrain() -> PretrainConfig {
+    PretrainConfig {
+        iterations: 250,
+        inner_learning_rate: 1e-3,
+        maml: MamlSettings {
+            inner_iterations: 1,
+            task_batch: 10,
+            meta_lr: 1e-3,
+        },
+        reptile: ReptileSettings {
+            inner_iterations: 1,
+            heads: 1,
+            ramp: false,
+            outer: OuterStep::Adam,
+            meta_lr: 1e-3,
+            beta: 1.0,
+        },
+        mh_reptile: ReptileSettings {
+            inner_iterations: 1,
+            heads: 10,
+            ramp: false,
+            outer: OuterStep::Adam,
+            meta_lr: 1e-3,
+            beta: 1.0,
+        },
+    }
+}
+
+/// `paper`: the report's sizes.
+fn paper_sizes() -> PresetSizes {
+    PresetSizes {
+        ppo: paper_ppo(),
+        pretrain: paper_pretrain(),
+        finetune: FinetuneConfig {
+            iterations: 400,
+            eval_episodes: 1,
+        },
+    }
+}
+
+/// `quick`: the report's per-iteration sizes and learners, with fewer meta-iterations and a
+/// shorter fine-tuning budget.
+fn quick_sizes() -> PresetSizes {
+    PresetSizes {
+        ppo: paper_ppo(),
+        pretrain: PretrainConfig {
+            iterations: 100,
+            ..paper_pretrain()
+        },
+        finetune: FinetuneConfig {
+            iterations: 100,
+            eval_episodes: 1,
+        },
+    }
+}
+
+/// `smoke`: every size cut to seconds, for tests.
+fn smoke_sizes() -> PresetSizes {
+    let mut pretrain = paper_pretrain();
+    pretrain.iterations = 3;
+    pretrain.maml.task_batch = 3;
+    pretrain.mh_reptile.heads = 3;
+    PresetSizes {
+        ppo: PpoConfig {
+            num_steps: 64,
+            update_epochs: 1,
+            num_minibatches: 2,
+            ..paper_ppo()
+        },
+        pretrain,
+        finetune: FinetuneConfig {
+            iterations: 2,
+            eval_episodes: 1,
+        },
     }
 }
 

@@ -185,22 +185,63 @@ fn pct(v: f64) -> String {
     format!("{:.0} %", 100.0 * v)
 }
 
+/// The four methods' records, by name, with the fine-tuning budget (for an iteration count
+/// that was not reached).
+struct Records<'a> {
+    maml: &'a MethodSummary,
+    rep: &'a MethodSummary,
+    mh: &'a MethodSummary,
+    rnd: &'a MethodSummary,
+    budget: usize,
+}
+
+impl<'a> Records<'a> {
+    fn of(s: &'a GraspSummary) -> Self {
+        let get = |m: Method| &s.methods[Method::ALL.iter().position(|x| *x == m).unwrap_or(0)];
+        Records {
+            maml: get(Method::Maml),
+            rep: get(Method::Reptile),
+            mh: get(Method::MhReptile),
+            rnd: get(Method::Random),
+            budget: s.finetune_iterations,
+        }
+    }
+
+    /// `x`'s iterations to 80 %, or that it did not reach it.
+    fn it(&self, x: &MethodSummary) -> String {
+        match x.iterations_to_80 {
+            Some(i) => i.to_string(),
+            None => format!("not reached in {}", self.budget),
+        }
+    }
+}
+
 /// The report's claims, each with our figures and whether they agree.
 pub fn claims(s: &GraspSummary) -> Vec<Claim> {
-    let get = |m: Method| &s.methods[Method::ALL.iter().position(|x| *x == m).unwrap_or(0)];
-    let (maml, rep, mh, rnd) = (
-        get(Method::Maml),
-        get(Method::Reptile),
-        get(Method::MhReptile),
-        get(Method::Random),
-    );
-    let budget = s.finetune_iterations;
-    let it = |x: &MethodSummary| match x.iterations_to_80 {
-        Some(i) => i.to_string(),
-        None => format!("not reached in {budget}"),
-    };
+    let m = Records::of(s);
+    let mut out = random_init_claims(&m);
+    out.extend(mh_reptile_claims(&m));
+    if s.preset == "paper" {
+        // At the report's own sizes only (the other presets pre-train for fewer iterations).
+        out.push(Claim {
+            claim: "MAML and Reptile reach 80 % within 100 PPO iterations".into(),
+            report: "within 100".into(),
+            ours: format!("{} / {}", m.it(m.maml), m.it(m.rep)),
+            agrees: Some(
+                m.maml.iterations_to_80.is_some_and(|i| i <= 100)
+                    && m.rep.iterations_to_80.is_some_and(|i| i <= 100),
+            ),
+        });
+    }
+    out.extend(time_claims(&m, s));
+    out
+}
+
+/// The meta-learners against random init: ahead at iteration 1, at 80 % sooner.
+fn random_init_claims(m: &Records<'_>) -> Vec<Claim> {
+    let rnd = m.rnd;
     let mut out = Vec::new();
-    for x in [maml, rep] {
+    for x in [m.maml, m.rep] {
         out.push(Claim {
             claim: format!("{} is ahead of random init at PPO iteration 1", x.label),
             report: "about 40 % vs poor".into(),
@@ -208,7 +249,7 @@ pub fn claims(s: &GraspSummary) -> Vec<Claim> {
             agrees: Some(x.success_at_1 > rnd.success_at_1),
         });
     }
-    for x in [maml, rep, mh] {
+    for x in [m.maml, m.rep, m.mh] {
         let r = x.report.iterations_to_80.unwrap_or(0);
         out.push(Claim {
             claim: format!(
@@ -216,74 +257,76 @@ pub fn claims(s: &GraspSummary) -> Vec<Claim> {
                 x.label
             ),
             report: format!("{r} vs 225"),
-            ours: format!("{} vs {}", it(x), it(rnd)),
+            ours: format!("{} vs {}", m.it(x), m.it(rnd)),
             agrees: reached_before(x.iterations_to_80, rnd.iterations_to_80),
         });
     }
+    out
+}
+
+/// Multi-headed Reptile against MAML and Reptile: slower to 80 %, lower at iteration 1.
+fn mh_reptile_claims(m: &Records<'_>) -> [Claim; 2] {
+    let (maml, rep, mh) = (m.maml, m.rep, m.mh);
     // Slower than both: each of MAML and Reptile reaches 80 % first.
     let slower = |x: &MethodSummary| reached_before(x.iterations_to_80, mh.iterations_to_80);
-    out.push(Claim {
-        claim: "multi-headed Reptile is slower to 80 % than MAML and Reptile".into(),
-        report: "150 vs 100".into(),
-        ours: format!("{} vs {} / {}", it(mh), it(maml), it(rep)),
-        agrees: match (slower(maml), slower(rep)) {
-            (Some(a), Some(b)) => Some(a && b),
-            (Some(false), None) | (None, Some(false)) => Some(false),
-            _ => None,
+    [
+        Claim {
+            claim: "multi-headed Reptile is slower to 80 % than MAML and Reptile".into(),
+            report: "150 vs 100".into(),
+            ours: format!("{} vs {} / {}", m.it(mh), m.it(maml), m.it(rep)),
+            agrees: match (slower(maml), slower(rep)) {
+                (Some(a), Some(b)) => Some(a && b),
+                (Some(false), None) | (None, Some(false)) => Some(false),
+                _ => None,
+            },
         },
-    });
-    out.push(Claim {
-        claim: "multi-headed Reptile starts below MAML and Reptile (iteration 1)".into(),
-        report: "poor vs about 40 %".into(),
-        ours: format!(
-            "{} vs {} / {}",
-            pct(mh.success_at_1),
-            pct(maml.success_at_1),
-            pct(rep.success_at_1)
-        ),
-        agrees: Some(mh.success_at_1 < maml.success_at_1.min(rep.success_at_1)),
-    });
-    if s.preset == "paper" {
-        out.push(Claim {
-            claim: "MAML and Reptile reach 80 % within 100 PPO iterations".into(),
-            report: "within 100".into(),
-            ours: format!("{} / {}", it(maml), it(rep)),
-            agrees: Some(
-                maml.iterations_to_80.is_some_and(|i| i <= 100)
-                    && rep.iterations_to_80.is_some_and(|i| i <= 100),
+        Claim {
+            claim: "multi-headed Reptile starts below MAML and Reptile (iteration 1)".into(),
+            report: "poor vs about 40 %".into(),
+            ours: format!(
+                "{} vs {} / {}",
+                pct(mh.success_at_1),
+                pct(maml.success_at_1),
+                pct(rep.success_at_1)
             ),
-        });
-    }
+            agrees: Some(mh.success_at_1 < maml.success_at_1.min(rep.success_at_1)),
+        },
+    ]
+}
+
+/// Pre-training times (the report's Table 2): Reptile against MAML, multi-headed Reptile
+/// against Reptile (with the heads and threads that explain it).
+fn time_claims(m: &Records<'_>, s: &GraspSummary) -> [Claim; 2] {
+    let (maml, rep, mh) = (m.maml, m.rep, m.mh);
     let secs = |x: &MethodSummary| mean(&x.pretrain_seconds_per_seed);
-    out.push(Claim {
-        claim: "Reptile pre-trains several times faster than MAML".into(),
-        report: "13.5 / 2.1 min = 6.4x".into(),
-        ours: format!(
-            "{:.2} / {:.2} s = {:.1}x",
-            secs(maml),
-            secs(rep),
-            secs(maml) / secs(rep)
-        ),
-        agrees: Some(secs(maml) / secs(rep) > 2.0),
-    });
-    out.push(Claim {
-        claim: "multi-headed Reptile pre-trains in time comparable to Reptile (parallel heads)"
-            .into(),
-        report: "2.6 vs 2.1 min = 1.2x".into(),
-        ours: format!(
-            "{:.2} vs {:.2} s = {:.1}x",
-            secs(mh),
-            secs(rep),
-            secs(mh) / secs(rep)
-        ),
-        agrees: Some(secs(mh) / secs(rep) < 2.0),
-    });
-    if let Some(c) = out.last_mut() {
-        // N heads are N times Reptile's work; parallel workers hide it only with N of them.
-        c.ours
-            .push_str(&format!(" ({} heads on {} threads)", s.mh_heads, s.threads));
-    }
-    out
+    [
+        Claim {
+            claim: "Reptile pre-trains several times faster than MAML".into(),
+            report: "13.5 / 2.1 min = 6.4x".into(),
+            ours: format!(
+                "{:.2} / {:.2} s = {:.1}x",
+                secs(maml),
+                secs(rep),
+                secs(maml) / secs(rep)
+            ),
+            agrees: Some(secs(maml) / secs(rep) > 2.0),
+        },
+        Claim {
+            claim: "multi-headed Reptile pre-trains in time comparable to Reptile (parallel heads)"
+                .into(),
+            report: "2.6 vs 2.1 min = 1.2x".into(),
+            // N heads are N times Reptile's work; parallel workers hide it only with N of them.
+            ours: format!(
+                "{:.2} vs {:.2} s = {:.1}x ({} heads on {} threads)",
+                secs(mh),
+                secs(rep),
+                secs(mh) / secs(rep),
+                s.mh_heads,
+                s.threads
+            ),
+            agrees: Some(secs(mh) / secs(rep) < 2.0),
+        },
+    ]
 }
 
 /// `report.md`: the settings, the tables beside the report's, the fairness record and the

@@ -79,8 +79,8 @@ pub fn run(config: &GraspConfig, opts: &RunOptions) -> Result<GraspSummary> {
     run.write_config(config)?;
     let started = Instant::now();
     let ft_inner = config.finetune_inner();
-    let seeds = &config.seeds;
-    let randoms = seeds
+    let randoms = config
+        .seeds
         .iter()
         .map(|&s| ft_inner.initial_params(s))
         .collect::<Result<Vec<_>>>()?;
@@ -95,7 +95,7 @@ pub fn run(config: &GraspConfig, opts: &RunOptions) -> Result<GraspSummary> {
         Method::META.map(Method::name).join(", "),
         train.len(),
         config.pretrain.iterations,
-        seeds.len(),
+        config.seeds.len(),
         executor.threads()
     ));
     let pre = pretrain_all(config, &executor, opts.quiet, &say)?;
@@ -103,53 +103,119 @@ pub fn run(config: &GraspConfig, opts: &RunOptions) -> Result<GraspSummary> {
 
     let plans = finetune_plans(config, &pre, &randoms, &train, &test);
     let mut rules = check_plan(&plans, &randoms, &test, &train, &ft_inner)?;
+    let ft = finetune_all(config, &executor, &plans, test.len(), opts.quiet, &say)?;
+    rules.push(check_finetune_work(&ft.counts)?);
+
+    let methods = method_summaries(&pre, &ft, &plans, test.len());
+    let fairness = Fairness {
+        rules,
+        initial_fingerprints: randoms
+            .iter()
+            .map(|r| format!("{:016x}", r.fingerprint()))
+            .collect(),
+    };
+    let seconds = Seconds {
+        pretrain: pretrain_seconds,
+        finetune: ft.seconds,
+        wall: started.elapsed().as_secs_f64(),
+    };
+    let targets = (train.len(), test.len());
+    let summary = summarize(config, targets, methods, fairness, seconds, &executor, &run);
+    let by_method = ft.by_method();
+    write_files(&run, config, &test, &pre, &by_method, &ft.aggs, &summary)?;
+    Ok(summary)
+}
+
+/// Every fine-tuning run's result, with each method's work and aggregated curve (methods in
+/// the order of [`Method::ALL`]) and the wall seconds it all took.
+struct FineTuned {
+    results: Vec<JobResult>,
+    /// Results of one method: a run per seed and test target.
+    per_method: usize,
+    counts: Vec<(Method, Counts)>,
+    aggs: Vec<Aggregate>,
+    seconds: f64,
+}
+
+impl FineTuned {
+    /// The results, method by method.
+    fn by_method(&self) -> Vec<&[JobResult]> {
+        self.results.chunks(self.per_method).collect()
+    }
+}
+
+/// Runs every method's fine-tuning plan (all methods' jobs in one batch over the executor's
+/// threads) on `test_targets` targets.
+fn finetune_all(
+    config: &GraspConfig,
+    executor: &LocalExecutor,
+    plans: &[MethodPlan],
+    test_targets: usize,
+    quiet: bool,
+    say: &dyn Fn(String),
+) -> Result<FineTuned> {
+    let seeds = config.seeds.len();
     say(format!(
         "fine-tuning {} methods x {} targets x {} seeds, {} PPO iterations of {} samples",
         plans.len(),
-        test.len(),
-        seeds.len(),
+        test_targets,
+        seeds,
         config.finetune.iterations,
-        ft_inner.samples_per_iteration()
+        config.finetune_inner().samples_per_iteration()
     ));
-    let ft_started = Instant::now();
+    let started = Instant::now();
     let all_jobs: Vec<Job> = plans.iter().flat_map(|p| p.jobs.clone()).collect();
-    let results = crate::studies::run_jobs(
-        &executor,
-        executor.threads(),
-        &all_jobs,
-        "fine-tunes",
-        opts.quiet,
-    )?;
-    let finetune_seconds = ft_started.elapsed().as_secs_f64();
-    let by_method: Vec<&[JobResult]> = results.chunks(seeds.len() * test.len()).collect();
-    let ft_counts: Vec<(Method, Counts)> = Method::ALL
+    let results =
+        crate::studies::run_jobs(executor, executor.threads(), &all_jobs, "fine-tunes", quiet)?;
+    let seconds = started.elapsed().as_secs_f64();
+    let per_method = seeds * test_targets;
+    let by_method: Vec<&[JobResult]> = results.chunks(per_method).collect();
+    let counts: Vec<(Method, Counts)> = Method::ALL
         .iter()
         .zip(&by_method)
         .map(|(m, r)| (*m, finetune::total_counts(r)))
         .collect();
-    rules.push(check_finetune_work(&ft_counts)?);
-
     let aggs: Vec<Aggregate> = by_method
         .iter()
-        .map(|r| finetune::aggregate(&finetune::curves(r, seeds.len(), test.len())))
+        .map(|r| finetune::aggregate(&finetune::curves(r, seeds, test_targets)))
         .collect();
-    let methods: Vec<MethodSummary> = Method::ALL
-        .iter()
-        .enumerate()
-        .map(|(i, &m)| {
-            let p = pre.get(i).filter(|_| m != Method::Random);
-            method_summary(m, p, ft_counts[i].1, &aggs[i], &plans[i], test.len())
-        })
-        .collect();
+    Ok(FineTuned {
+        results,
+        per_method,
+        counts,
+        aggs,
+        seconds,
+    })
+}
+
+/// Wall-clock seconds of the study's stages and of all of it.
+struct Seconds {
+    pretrain: f64,
+    finetune: f64,
+    wall: f64,
+}
+
+/// `summary.json` of the study, with the report's claims judged from it; `targets` are the
+/// numbers of training and test targets.
+fn summarize(
+    config: &GraspConfig,
+    targets: (usize, usize),
+    methods: Vec<MethodSummary>,
+    fairness: Fairness,
+    seconds: Seconds,
+    executor: &LocalExecutor,
+    run: &RunDir,
+) -> GraspSummary {
+    let (train, test) = targets;
     let mut summary = GraspSummary {
         study: "grasp-reach".into(),
         preset: config.preset.clone(),
-        seeds: seeds.clone(),
-        train_targets: train.len(),
-        test_targets: test.len(),
+        seeds: config.seeds.clone(),
+        train_targets: train,
+        test_targets: test,
         pretrain_iterations: config.pretrain.iterations,
         finetune_iterations: config.finetune.iterations,
-        samples_per_iteration: ft_inner.samples_per_iteration(),
+        samples_per_iteration: config.finetune_inner().samples_per_iteration(),
         threshold: SUCCESS_THRESHOLD,
         mh_heads: config.pretrain.mh_reptile.heads,
         success_measure: format!(
@@ -157,29 +223,22 @@ pub fn run(config: &GraspConfig, opts: &RunOptions) -> Result<GraspSummary> {
              {} episode(s) per point; curve = mean over {} targets and {} seeds, band = min-max \
              over seeds",
             config.finetune.eval_episodes,
-            test.len(),
-            seeds.len()
+            test,
+            config.seeds.len()
         ),
         pretrain_time_table: time_table(&methods),
         iterations_to_80_table: iterations_table(&methods),
         methods,
         claims: Vec::new(),
-        fairness: Fairness {
-            rules,
-            initial_fingerprints: randoms
-                .iter()
-                .map(|r| format!("{:016x}", r.fingerprint()))
-                .collect(),
-        },
-        pretrain_seconds,
-        finetune_seconds,
-        wall_seconds: started.elapsed().as_secs_f64(),
+        fairness,
+        pretrain_seconds: seconds.pretrain,
+        finetune_seconds: seconds.finetune,
+        wall_seconds: seconds.wall,
         threads: executor.threads(),
         run_dir: run.path.clone(),
     };
     summary.claims = claims(&summary);
-    write_files(&run, config, &test, &pre, &by_method, &aggs, &summary)?;
-    Ok(summary)
+    summary
 }
 
 /// Pre-trains every meta-learner for every seed, method by method, so each method's wall time
@@ -257,6 +316,24 @@ fn finetune_plans(
                     config.finetune.eval_episodes,
                 ),
             }
+        })
+        .collect()
+}
+
+/// Every method's record in `summary.json`, in table order (the random initialisation has
+/// no pre-training).
+fn method_summaries(
+    pre: &[Vec<Pretrained>],
+    ft: &FineTuned,
+    plans: &[MethodPlan],
+    test_targets: usize,
+) -> Vec<MethodSummary> {
+    Method::ALL
+        .iter()
+        .enumerate()
+        .map(|(i, &m)| {
+            let p = pre.get(i).filter(|_| m != Method::Random);
+            method_summary(m, p, ft.counts[i].1, &ft.aggs[i], &plans[i], test_targets)
         })
         .collect()
 }
