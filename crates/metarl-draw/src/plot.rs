@@ -111,6 +111,16 @@ impl Frame {
             self.bottom - v * (self.bottom - self.top),
         )
     }
+
+    /// Whether `v` lies in the x range shown (either way round: a range may be reversed).
+    fn shows_x(&self, v: f64) -> bool {
+        v >= self.x.0.min(self.x.1) && v <= self.x.0.max(self.x.1)
+    }
+
+    /// Whether `v` lies in the y range shown.
+    fn shows_y(&self, v: f64) -> bool {
+        v >= self.y.0.min(self.y.1) && v <= self.y.0.max(self.y.1)
+    }
 }
 
 /// About `target` evenly spaced round tick values (steps of 1, 2 or 5 times a power of ten)
@@ -253,37 +263,34 @@ impl LineChart {
         }
     }
 
-    /// Draws the chart.
+    /// Draws the chart: the grid under everything, the data clipped to the plot rectangle,
+    /// then the axes and the text over it.
     pub fn render(&self) -> Result<Canvas> {
         self.check()?;
         let mut c = Canvas::new(self.width, self.height, canvas::BG);
         let f = self.frame();
-        let (l, r, t, b) = (f.left, f.right, f.top, f.bottom);
-        let inside_y = |v: f64| v >= f.y.0.min(f.y.1) && v <= f.y.0.max(f.y.1);
-        let inside_x = |v: f64| v >= f.x.0.min(f.x.1) && v <= f.x.0.max(f.x.1);
-
         // Grid and tick labels first, so data is drawn over them.
-        let (yt, ys) = nice_ticks(f.y.0, f.y.1, 6);
-        for v in yt.iter().copied().filter(|v| inside_y(*v)) {
-            let (_, py) = f.to_px(f.x.0, v);
-            c.line((l, py), (r, py), 1.0, canvas::LIGHT_GRID);
-            c.line((l - 5.0, py), (l, py), 1.0, canvas::INK);
-            let s = tick_label(v, ys);
-            let w = Canvas::text_width(&s, TEXT_SCALE);
-            c.text(l as i64 - 8 - w, py as i64 - 3, &s, TEXT_SCALE, canvas::INK);
-        }
-        let (xt, xs) = nice_ticks(f.x.0, f.x.1, 8);
-        for v in xt.iter().copied().filter(|v| inside_x(*v)) {
-            let (px, _) = f.to_px(v, f.y.0);
-            c.line((px, t), (px, b), 1.0, canvas::LIGHT_GRID);
-            c.line((px, b), (px, b + 5.0), 1.0, canvas::INK);
-            let s = tick_label(v, xs);
-            let w = Canvas::text_width(&s, TEXT_SCALE);
-            c.text(px as i64 - w / 2, b as i64 + 9, &s, TEXT_SCALE, canvas::INK);
-        }
-
-        // Everything data-driven is clipped to the plot rectangle.
+        draw_grid(&mut c, &f);
+        // Everything data-driven is clipped to the plot rectangle: drawn on a copy, then only
+        // the rectangle is copied back, so a band or line leaving the range never covers the
+        // tick labels.
         let mut plot = c.clone();
+        self.draw_bands(&mut plot, &f);
+        self.draw_h_lines(&mut plot, &f);
+        self.draw_lines(&mut plot, &f);
+        self.copy_plot_area(&mut c, &plot, &f);
+        // Axes, labels, legend.
+        c.line((f.left, f.bottom), (f.right, f.bottom), 1.0, canvas::INK);
+        c.line((f.left, f.top), (f.left, f.bottom), 1.0, canvas::INK);
+        self.draw_h_line_labels(&mut c, &f);
+        self.draw_titles(&mut c, &f);
+        self.draw_legend(&mut c, &f);
+        Ok(c)
+    }
+
+    /// The spread bands of every series (all before any line, so no band hides a line), one
+    /// quadrilateral of two triangles per pair of neighbouring points with finite values.
+    fn draw_bands(&self, plot: &mut Canvas, f: &Frame) {
         for (k, s) in self.series.iter().enumerate() {
             let band = canvas::SERIES_BAND[k % canvas::SERIES_BAND.len()];
             for i in 1..s.x.len() {
@@ -306,12 +313,21 @@ impl LineChart {
                 plot.fill_triangle([a, cc, d], band);
             }
         }
+    }
+
+    /// The horizontal reference lines, dashed across the plot (their labels come later, over
+    /// the data: [`LineChart::draw_h_line_labels`]).
+    fn draw_h_lines(&self, plot: &mut Canvas, f: &Frame) {
         for (v, _) in &self.h_lines {
             if v.is_finite() {
                 let (_, py) = f.to_px(f.x.0, *v);
-                dashed(&mut plot, (l, py), (r, py), canvas::GRID);
+                dashed(plot, (f.left, py), (f.right, py), canvas::GRID);
             }
         }
+    }
+
+    /// The mean line of every series, broken where a value is not finite.
+    fn draw_lines(&self, plot: &mut Canvas, f: &Frame) {
         for (k, s) in self.series.iter().enumerate() {
             let col = canvas::SERIES[k % canvas::SERIES.len()];
             let finite = |i: usize| s.x[i].is_finite() && s.mean[i].is_finite();
@@ -342,22 +358,28 @@ impl LineChart {
                 }
             }
         }
-        let (x0, y0, x1, y1) = (l.round() as usize, t.round() as usize, r, b);
-        for y in y0..(y1.round() as usize).min(self.height) {
-            for x in x0..(x1.round() as usize + 1).min(self.width) {
+    }
+
+    /// Copies the plot rectangle of `plot` (the data drawn over the grid) into `c`.
+    fn copy_plot_area(&self, c: &mut Canvas, plot: &Canvas, f: &Frame) {
+        let (x0, y0) = (f.left.round() as usize, f.top.round() as usize);
+        let x1 = (f.right.round() as usize + 1).min(self.width);
+        let y1 = (f.bottom.round() as usize).min(self.height);
+        for y in y0..y1 {
+            for x in x0..x1 {
                 let i = y * self.width + x;
                 c.pixels[i] = plot.pixels[i];
             }
         }
+    }
 
-        // Axes, labels, legend.
-        c.line((l, b), (r, b), 1.0, canvas::INK);
-        c.line((l, t), (l, b), 1.0, canvas::INK);
+    /// The labels of the reference lines that fall inside the y range, just above each line.
+    fn draw_h_line_labels(&self, c: &mut Canvas, f: &Frame) {
         for (v, label) in &self.h_lines {
-            if v.is_finite() && inside_y(*v) {
+            if v.is_finite() && f.shows_y(*v) {
                 let (_, py) = f.to_px(f.x.0, *v);
                 c.text(
-                    l as i64 + 4,
+                    f.left as i64 + 4,
                     py as i64 - 10,
                     label,
                     TEXT_SCALE,
@@ -365,6 +387,10 @@ impl LineChart {
                 );
             }
         }
+    }
+
+    /// The title above the plot, the y label over the y axis and the x label under the plot.
+    fn draw_titles(&self, c: &mut Canvas, f: &Frame) {
         // A title too wide for the picture is drawn small rather than cut off at both ends.
         let mut title_scale = TITLE_SCALE;
         if Canvas::text_width(&self.title, title_scale) > self.width as i64 - 8 {
@@ -380,14 +406,14 @@ impl LineChart {
         );
         c.text(
             8,
-            t as i64 - line_h(TEXT_SCALE) - 4,
+            f.top as i64 - line_h(TEXT_SCALE) - 4,
             &self.y_label,
             TEXT_SCALE,
             canvas::INK,
         );
         // Centred under the plot, but kept inside the picture when longer than the plot.
         let xw = Canvas::text_width(&self.x_label, TEXT_SCALE);
-        let x0 = ((l + r) / 2.0) as i64 - xw / 2;
+        let x0 = ((f.left + f.right) / 2.0) as i64 - xw / 2;
         c.text(
             x0.min(self.width as i64 - xw - 4).max(4),
             self.height as i64 - line_h(TEXT_SCALE) - 4,
@@ -395,9 +421,14 @@ impl LineChart {
             TEXT_SCALE,
             canvas::INK,
         );
+    }
+
+    /// The legend right of the plot (where [`LineChart::frame`] left room for it): per series
+    /// a swatch of its band with its line through the middle, then its name.
+    fn draw_legend(&self, c: &mut Canvas, f: &Frame) {
         for (k, s) in self.series.iter().enumerate() {
-            let y = t as i64 + 4 + k as i64 * (line_h(TEXT_SCALE) + 6);
-            let x = r as i64 + 12;
+            let y = f.top as i64 + 4 + k as i64 * (line_h(TEXT_SCALE) + 6);
+            let x = f.right as i64 + 12;
             c.fill_rect(
                 x,
                 y - 1,
@@ -414,12 +445,35 @@ impl LineChart {
             );
             c.text(x + 26, y, &s.name, TEXT_SCALE, canvas::INK);
         }
-        Ok(c)
     }
 
     /// Renders and saves as PNG (atomically).
     pub fn save_png(&self, path: &Path) -> Result<()> {
         self.render()?.save_png(path)
+    }
+}
+
+/// The grid lines, tick marks and tick labels of both axes, at the "nice" ticks inside the
+/// ranges.
+fn draw_grid(c: &mut Canvas, f: &Frame) {
+    let (l, r, t, b) = (f.left, f.right, f.top, f.bottom);
+    let (yt, ys) = nice_ticks(f.y.0, f.y.1, 6);
+    for v in yt.iter().copied().filter(|v| f.shows_y(*v)) {
+        let (_, py) = f.to_px(f.x.0, v);
+        c.line((l, py), (r, py), 1.0, canvas::LIGHT_GRID);
+        c.line((l - 5.0, py), (l, py), 1.0, canvas::INK);
+        let s = tick_label(v, ys);
+        let w = Canvas::text_width(&s, TEXT_SCALE);
+        c.text(l as i64 - 8 - w, py as i64 - 3, &s, TEXT_SCALE, canvas::INK);
+    }
+    let (xt, xs) = nice_ticks(f.x.0, f.x.1, 8);
+    for v in xt.iter().copied().filter(|v| f.shows_x(*v)) {
+        let (px, _) = f.to_px(v, f.y.0);
+        c.line((px, t), (px, b), 1.0, canvas::LIGHT_GRID);
+        c.line((px, b), (px, b + 5.0), 1.0, canvas::INK);
+        let s = tick_label(v, xs);
+        let w = Canvas::text_width(&s, TEXT_SCALE);
+        c.text(px as i64 - w / 2, b as i64 + 9, &s, TEXT_SCALE, canvas::INK);
     }
 }
 

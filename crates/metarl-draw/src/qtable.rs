@@ -93,6 +93,9 @@ pub fn draw_q_table(world: &Gridworld, q: &[f64], scale: f64, title: &str, foote
     c
 }
 
+/// Draws cell (`r`, `col`) with its top-left pixel at (`x0`, `y0`): a wall, a terminal with
+/// its reward, or a free cell's four Q triangles with its marks (bonus outline, start, greedy
+/// arrow).
 #[allow(clippy::too_many_arguments)]
 fn draw_cell(
     c: &mut Canvas,
@@ -104,76 +107,102 @@ fn draw_cell(
     x0: i64,
     y0: i64,
 ) {
-    let (xf, yf, cf) = (x0 as f64, y0 as f64, CELL as f64);
-    let centre = (xf + cf / 2.0, yf + cf / 2.0);
     let Some(s) = world.state_at(r, col) else {
         c.fill_rect(x0, y0, x0 + CELL, y0 + CELL, canvas::WALL);
         return;
     };
     let cell = world.cell_type(s);
     if cell.is_terminal() {
-        let (fill, reward) = if cell == Cell::Goal {
-            (canvas::GOAL, world.params.goal_reward)
-        } else {
-            (canvas::PIT, world.params.pit_reward)
-        };
-        c.fill_rect(x0, y0, x0 + CELL, y0 + CELL, fill);
-        let label = format!("{reward:+}");
-        let tw = Canvas::text_width(&label, 2);
-        c.text(
-            x0 + (CELL - tw) / 2,
-            y0 + CELL / 2 - 7,
-            &label,
-            2,
-            canvas::WHITE,
-        );
+        draw_terminal(c, world, cell, x0, y0);
         return;
     }
-    let corners = [(xf, yf), (xf + cf, yf), (xf + cf, yf + cf), (xf, yf + cf)];
-    // Triangle a has the cell edge in direction a: up = top edge, right, down, left.
-    let edges = [(0, 1), (1, 2), (2, 3), (3, 0)];
-    for (a, (i, j)) in edges.iter().enumerate() {
-        let color = canvas::scale_index(q[s * 4 + a], scale);
-        c.fill_triangle([corners[*i], corners[*j], centre], color);
-    }
-    c.line(corners[0], corners[2], 1.0, canvas::GRID);
-    c.line(corners[1], corners[3], 1.0, canvas::GRID);
+    let row = &q[s * 4..s * 4 + 4];
+    draw_q_triangles(c, row, scale, x0, y0);
     if cell == Cell::Bonus {
-        for k in 0..3 {
-            let k = k as i64;
-            c.fill_rect(x0 + k, y0 + k, x0 + CELL - k, y0 + k + 1, canvas::BONUS);
-            c.fill_rect(
-                x0 + k,
-                y0 + CELL - k - 1,
-                x0 + CELL - k,
-                y0 + CELL - k,
-                canvas::BONUS,
-            );
-            c.fill_rect(x0 + k, y0 + k, x0 + k + 1, y0 + CELL - k, canvas::BONUS);
-            c.fill_rect(
-                x0 + CELL - k - 1,
-                y0 + k,
-                x0 + CELL - k,
-                y0 + CELL - k,
-                canvas::BONUS,
-            );
-        }
+        draw_bonus_outline(c, x0, y0);
     }
     if cell == Cell::Start {
         c.text(x0 + 4, y0 + 4, "S", 1, canvas::INK);
     }
-    let row = &q[s * 4..s * 4 + 4];
-    if row.iter().any(|v| *v != row[0]) {
-        let mut best = 0;
-        for a in 1..4 {
-            if row[a] > row[best] {
-                best = a;
-            }
-        }
-        let d = [(0.0, -1.0), (1.0, 0.0), (0.0, 1.0), (-1.0, 0.0)][best];
-        let len = cf * 0.28;
-        let from = (centre.0 - d.0 * len * 0.6, centre.1 - d.1 * len * 0.6);
-        let to = (centre.0 + d.0 * len, centre.1 + d.1 * len);
-        c.arrow(from, to, 3.0, canvas::INK);
+    draw_greedy_arrow(c, row, x0, y0);
+}
+
+/// A goal or pit: filled with its colour, its reward written in the middle. Terminals have no
+/// actions, so no Q values are drawn.
+fn draw_terminal(c: &mut Canvas, world: &Gridworld, cell: Cell, x0: i64, y0: i64) {
+    let (fill, reward) = if cell == Cell::Goal {
+        (canvas::GOAL, world.params.goal_reward)
+    } else {
+        (canvas::PIT, world.params.pit_reward)
+    };
+    c.fill_rect(x0, y0, x0 + CELL, y0 + CELL, fill);
+    let label = format!("{reward:+}");
+    let tw = Canvas::text_width(&label, 2);
+    c.text(
+        x0 + (CELL - tw) / 2,
+        y0 + CELL / 2 - 7,
+        &label,
+        2,
+        canvas::WHITE,
+    );
+}
+
+/// The cell's four triangles, each coloured by the Q value (`row`: the state's four) of the
+/// action towards its edge, and the two diagonals between them.
+fn draw_q_triangles(c: &mut Canvas, row: &[f64], scale: f64, x0: i64, y0: i64) {
+    let (xf, yf, cf) = (x0 as f64, y0 as f64, CELL as f64);
+    let centre = (xf + cf / 2.0, yf + cf / 2.0);
+    let corners = [(xf, yf), (xf + cf, yf), (xf + cf, yf + cf), (xf, yf + cf)];
+    // Triangle a has the cell edge in direction a: up = top edge, right, down, left.
+    let edges = [(0, 1), (1, 2), (2, 3), (3, 0)];
+    for (a, (i, j)) in edges.iter().enumerate() {
+        let color = canvas::scale_index(row[a], scale);
+        c.fill_triangle([corners[*i], corners[*j], centre], color);
     }
+    c.line(corners[0], corners[2], 1.0, canvas::GRID);
+    c.line(corners[1], corners[3], 1.0, canvas::GRID);
+}
+
+/// A 3-pixel frame just inside the cell's edges, marking a bonus cell.
+fn draw_bonus_outline(c: &mut Canvas, x0: i64, y0: i64) {
+    for k in 0..3 {
+        let k = k as i64;
+        c.fill_rect(x0 + k, y0 + k, x0 + CELL - k, y0 + k + 1, canvas::BONUS);
+        c.fill_rect(
+            x0 + k,
+            y0 + CELL - k - 1,
+            x0 + CELL - k,
+            y0 + CELL - k,
+            canvas::BONUS,
+        );
+        c.fill_rect(x0 + k, y0 + k, x0 + k + 1, y0 + CELL - k, canvas::BONUS);
+        c.fill_rect(
+            x0 + CELL - k - 1,
+            y0 + k,
+            x0 + CELL - k,
+            y0 + CELL - k,
+            canvas::BONUS,
+        );
+    }
+}
+
+/// An arrow from the centre towards the greedy action (the first of equal best values);
+/// none while all four values are equal, where there is no preference to show.
+fn draw_greedy_arrow(c: &mut Canvas, row: &[f64], x0: i64, y0: i64) {
+    if row.iter().all(|v| *v == row[0]) {
+        return;
+    }
+    let mut best = 0;
+    for a in 1..4 {
+        if row[a] > row[best] {
+            best = a;
+        }
+    }
+    let cf = CELL as f64;
+    let centre = (x0 as f64 + cf / 2.0, y0 as f64 + cf / 2.0);
+    let d = [(0.0, -1.0), (1.0, 0.0), (0.0, 1.0), (-1.0, 0.0)][best];
+    let len = cf * 0.28;
+    let from = (centre.0 - d.0 * len * 0.6, centre.1 - d.1 * len * 0.6);
+    let to = (centre.0 + d.0 * len, centre.1 + d.1 * len);
+    c.arrow(from, to, 3.0, canvas::INK);
 }
