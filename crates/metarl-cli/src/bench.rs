@@ -177,6 +177,7 @@ fn bench_meta(
     })
 }
 
+/// Runs `metarl bench ...`: one function per kind of benchmark.
 pub fn run(cmd: BenchCmd) -> Result<()> {
     match cmd {
         BenchCmd::Meta {
@@ -188,48 +189,7 @@ pub fn run(cmd: BenchCmd) -> Result<()> {
             format,
         } => {
             let r = bench_meta(&method, &preset, threads, seed, &set)?;
-            match format {
-                Format::Json => print_json(&r),
-                Format::Text => {
-                    println!(
-                        "{} ({} preset, seed {}): {} meta-iterations in {:.2} s on {} threads ({:.0} env steps/s){}",
-                        r.method,
-                        r.preset,
-                        r.seed,
-                        r.iterations,
-                        r.wall_seconds,
-                        r.threads,
-                        r.env_steps_per_second,
-                        r.times_faster_than_report
-                            .map_or_else(String::new, |x| format!(
-                                ", {x:.0}x below the report's Table 2"
-                            ))
-                    );
-                    println!(
-                        "  theta {}; serial (outside executor runs) {:.3} s; workers busy {:.0} % \
-                         of the runs' wall time; VM steal {}",
-                        r.theta_fingerprint,
-                        r.serial_seconds,
-                        100.0 * r.executor.utilisation(),
-                        r.vm_steal_seconds
-                            .map_or("-".into(), |s| format!("{s:.2} s"))
-                    );
-                    for (w, p) in r.executor.workers.iter().enumerate() {
-                        let opt = |x: Option<f64>| x.map_or("-".into(), |v| format!("{v:.2} s"));
-                        println!(
-                            "  worker {w}: {} jobs, busy {:.2} s, start-up {:.3} s, waiting for \
-                             the others {:.2} s, on CPU {}, waiting for a CPU {}",
-                            p.jobs,
-                            p.busy_seconds,
-                            p.start_seconds,
-                            p.tail_seconds,
-                            opt(p.cpu_seconds),
-                            opt(p.runqueue_seconds)
-                        );
-                    }
-                    Ok(())
-                }
-            }
+            print_meta(&r, format)
         }
         BenchCmd::Env {
             env,
@@ -240,11 +200,6 @@ pub fn run(cmd: BenchCmd) -> Result<()> {
             seed,
             format,
         } => {
-            let mut layer = metarl_records::config::Layer::new("--set");
-            for s in &set {
-                layer.set_expr(s)?;
-            }
-            let options = layer.table;
             let cfg = EnvBenchConfig {
                 envs,
                 threads,
@@ -252,23 +207,7 @@ pub fn run(cmd: BenchCmd) -> Result<()> {
                 seed,
                 ..EnvBenchConfig::default()
             };
-            let report = bench_env(&cfg, |_| metarl_envs::registry::make(&env, &options))?;
-            match format {
-                Format::Json => print_json(&report),
-                Format::Text => {
-                    println!(
-                        "{}: {:.0} env steps/s ({} envs, {} threads, {} env steps in {:.3} s, {} episodes)",
-                        report.env,
-                        report.env_steps_per_sec,
-                        report.envs,
-                        report.threads,
-                        report.env_steps,
-                        report.seconds,
-                        report.episodes
-                    );
-                    Ok(())
-                }
-            }
+            env_steps(&env, &cfg, &set, format)
         }
         BenchCmd::Mql {
             env,
@@ -280,42 +219,120 @@ pub fn run(cmd: BenchCmd) -> Result<()> {
             workload,
             seconds,
             format,
-        } => {
-            // td3-update lives with the learner (metarl-algos), the others with the networks.
-            let w: Option<Workload> = if workload == TD3_UPDATE {
-                None
-            } else {
-                Some(workload.parse().map_err(|_| {
-                    Error::invalid("workload", &workload, "ppo, td3, td3-update, infer")
-                })?)
-            };
-            if !(seconds.is_finite() && seconds > 0.0) {
-                return Err(Error::invalid("--seconds", seconds, "a number > 0"));
+        } => nn_updates(&workload, seconds, format),
+    }
+}
+
+/// Prints `bench meta`'s report: the headline, where the time went, then one line per
+/// executor worker (the figures that explain a parallel speed-up below the thread count).
+fn print_meta(r: &MetaReport, format: Format) -> Result<()> {
+    match format {
+        Format::Json => print_json(r),
+        Format::Text => {
+            println!(
+                "{} ({} preset, seed {}): {} meta-iterations in {:.2} s on {} threads ({:.0} env steps/s){}",
+                r.method,
+                r.preset,
+                r.seed,
+                r.iterations,
+                r.wall_seconds,
+                r.threads,
+                r.env_steps_per_second,
+                r.times_faster_than_report
+                    .map_or_else(String::new, |x| format!(
+                        ", {x:.0}x below the report's Table 2"
+                    ))
+            );
+            println!(
+                "  theta {}; serial (outside executor runs) {:.3} s; workers busy {:.0} % \
+                 of the runs' wall time; VM steal {}",
+                r.theta_fingerprint,
+                r.serial_seconds,
+                100.0 * r.executor.utilisation(),
+                r.vm_steal_seconds
+                    .map_or("-".into(), |s| format!("{s:.2} s"))
+            );
+            for (w, p) in r.executor.workers.iter().enumerate() {
+                let opt = |x: Option<f64>| x.map_or("-".into(), |v| format!("{v:.2} s"));
+                println!(
+                    "  worker {w}: {} jobs, busy {:.2} s, start-up {:.3} s, waiting for \
+                     the others {:.2} s, on CPU {}, waiting for a CPU {}",
+                    p.jobs,
+                    p.busy_seconds,
+                    p.start_seconds,
+                    p.tail_seconds,
+                    opt(p.cpu_seconds),
+                    opt(p.runqueue_seconds)
+                );
             }
-            let report = match w {
-                Some(w) => NnReport {
-                    workload: w.name(),
-                    per_second: run_workload(w, seconds),
-                    target_per_second: w.target_per_second(),
-                    seconds,
-                },
-                None => NnReport {
-                    workload: TD3_UPDATE,
-                    per_second: metarl_algos::td3::bench::updates_per_second(seconds),
-                    target_per_second: TD3_UPDATE_TARGET,
-                    seconds,
-                },
-            };
-            match format {
-                Format::Json => print_json(&report),
-                Format::Text => {
-                    println!(
-                        "{}: {:.0} updates/s (target {:.0})",
-                        report.workload, report.per_second, report.target_per_second
-                    );
-                    Ok(())
-                }
-            }
+            Ok(())
+        }
+    }
+}
+
+/// `bench env`: random-action steps per second of `env` built with the `--set` options.
+fn env_steps(env: &str, cfg: &EnvBenchConfig, set: &[String], format: Format) -> Result<()> {
+    let mut layer = metarl_records::config::Layer::new("--set");
+    for s in set {
+        layer.set_expr(s)?;
+    }
+    let options = layer.table;
+    let report = bench_env(cfg, |_| metarl_envs::registry::make(env, &options))?;
+    match format {
+        Format::Json => print_json(&report),
+        Format::Text => {
+            println!(
+                "{}: {:.0} env steps/s ({} envs, {} threads, {} env steps in {:.3} s, {} episodes)",
+                report.env,
+                report.env_steps_per_sec,
+                report.envs,
+                report.threads,
+                report.env_steps,
+                report.seconds,
+                report.episodes
+            );
+            Ok(())
+        }
+    }
+}
+
+/// `bench nn`: network updates per second of one workload, beside its target.
+fn nn_updates(workload: &str, seconds: f64, format: Format) -> Result<()> {
+    // td3-update lives with the learner (metarl-algos), the others with the networks.
+    let w: Option<Workload> = if workload == TD3_UPDATE {
+        None
+    } else {
+        Some(
+            workload
+                .parse()
+                .map_err(|_| Error::invalid("workload", workload, "ppo, td3, td3-update, infer"))?,
+        )
+    };
+    if !(seconds.is_finite() && seconds > 0.0) {
+        return Err(Error::invalid("--seconds", seconds, "a number > 0"));
+    }
+    let report = match w {
+        Some(w) => NnReport {
+            workload: w.name(),
+            per_second: run_workload(w, seconds),
+            target_per_second: w.target_per_second(),
+            seconds,
+        },
+        None => NnReport {
+            workload: TD3_UPDATE,
+            per_second: metarl_algos::td3::bench::updates_per_second(seconds),
+            target_per_second: TD3_UPDATE_TARGET,
+            seconds,
+        },
+    };
+    match format {
+        Format::Json => print_json(&report),
+        Format::Text => {
+            println!(
+                "{}: {:.0} updates/s (target {:.0})",
+                report.workload, report.per_second, report.target_per_second
+            );
+            Ok(())
         }
     }
 }

@@ -214,7 +214,7 @@ mod mujoco_cmd {
     use metarl_draw::canvas::{self, GifWriter};
     use metarl_draw::render::{LocoView as View, loco_caption as caption};
     use metarl_envs::mujoco::{Kind, Locomotion, LocomotionConfig};
-    use std::path::PathBuf;
+    use std::path::{Path, PathBuf};
 
     #[derive(Subcommand, Debug)]
     pub enum LocoCmd {
@@ -299,7 +299,13 @@ mod mujoco_cmd {
                         ));
                     }
                 };
-                rollout(name, &source, episode, seed, max_steps, every, &out, format)
+                let play = Playback {
+                    episode,
+                    seed,
+                    max_steps,
+                    every,
+                };
+                rollout(name, &source, &play, &out, format)
             }
         }
     }
@@ -460,86 +466,135 @@ mod mujoco_cmd {
         )))
     }
 
-    #[allow(clippy::too_many_arguments)]
+    /// Which episode `rollout` plays and how it films it.
+    struct Playback {
+        /// Episode index (reset with `derive_seed(seed, [episode])`).
+        episode: u64,
+        /// Evaluation seed.
+        seed: u64,
+        /// Steps to play, at most (the episode limit caps it too).
+        max_steps: usize,
+        /// A frame every this many steps.
+        every: usize,
+    }
+
+    /// Plays one episode of `source`'s policy on its body and writes it to the GIF `out`.
     fn rollout(
         name: &str,
         source: &Source,
-        episode: u64,
-        seed: u64,
-        max_steps: usize,
-        every: usize,
-        out: &std::path::Path,
+        play: &Playback,
+        out: &Path,
         format: Format,
     ) -> Result<()> {
-        if every == 0 || max_steps == 0 {
+        if play.every == 0 || play.max_steps == 0 {
             return Err(Error::invalid(
                 "--every / --max-steps",
-                format!("{every} / {max_steps}"),
+                format!("{} / {}", play.every, play.max_steps),
                 "positive integers",
             ));
         }
         let (mut policy, mut env, trained) = open(name, source)?;
+        let r = film_episode(name, &mut policy, &mut env, &trained, play, out)?;
+        match format {
+            Format::Json => print_json(&r),
+            Format::Text => {
+                println!(
+                    "wrote {}: {} frames, {} steps, return {:.1}, moved {:+.2} m",
+                    out.display(),
+                    r.frames,
+                    r.steps,
+                    r.episode_return,
+                    r.distance
+                );
+                Ok(())
+            }
+        }
+    }
+
+    /// The episode's steps, every `play.every`-th one (and the last) a frame of the GIF.
+    fn film_episode(
+        name: &str,
+        policy: &mut Player,
+        env: &mut Locomotion,
+        trained: &str,
+        play: &Playback,
+        out: &Path,
+    ) -> Result<Rolled> {
         let limit = env.max_episode_steps().unwrap_or(1000);
-        let max_steps = max_steps.min(limit);
+        let max_steps = play.max_steps.min(limit);
         let mut obs = vec![0.0f32; env.observation_space().flat_dim()];
-        env.reset(Some(derive_seed(seed, &[episode])), &mut obs)?;
+        env.reset(Some(derive_seed(play.seed, &[play.episode])), &mut obs)?;
         let x0 = env.qpos()[0];
-        let caps = env.capsules();
-        let (w, h) = (640usize, 360usize);
-        let view = View::fit(name, &caps, w, h);
-        let mut gif = GifWriter::create(out, w, h)?;
-        let title = format!("{trained}, episode {episode} (seed {seed})");
-        let frame = |env: &Locomotion, status: &str| {
-            let caps = env.capsules();
-            let mut c = view.draw(&caps, Some(env.qpos()[0]));
-            caption(&mut c, &title);
-            c.text(12, 36, status, 1, canvas::INK);
-            c
-        };
-        gif.frame(&frame(&env, "start"), 10)?;
+        let title = format!("{trained}, episode {} (seed {})", play.episode, play.seed);
+        let mut film = Film::create(name, env, out, title)?;
+        film.frame(env, "start", 10)?;
         let (mut frames, mut steps, mut ret) = (1usize, 0usize, 0.0f64);
-        let delay = (every as f64 * env.dt() * 100.0).round().max(2.0) as u16;
+        let delay = (play.every as f64 * env.dt() * 100.0).round().max(2.0) as u16;
         let mut next = obs.clone();
         while steps < max_steps {
-            let act = policy.act(&obs, &trained)?;
+            let act = policy.act(&obs, trained)?;
             let info = env.step(ActionRef::Continuous(&act), &mut next)?;
             policy.record(&act, info.reward, &obs);
             std::mem::swap(&mut obs, &mut next);
             steps += 1;
             ret += info.reward;
             let last = info.done() || steps == max_steps;
-            if steps % every == 0 || last {
+            if steps % play.every == 0 || last {
                 let status = format!(
                     "t = {:.2} s   x = {:+.2} m   return {ret:.1}",
                     steps as f64 * env.dt(),
                     env.qpos()[0] - x0
                 );
                 // The last frame is held longer so the outcome can be read.
-                gif.frame(&frame(&env, &status), if last { 150 } else { delay })?;
+                film.frame(env, &status, if last { 150 } else { delay })?;
                 frames += 1;
             }
             if info.done() {
                 break;
             }
         }
-        gif.finish()?;
-        let r = Rolled {
+        film.finish()?;
+        Ok(Rolled {
             out: out.to_path_buf(),
             frames,
             steps,
             episode_return: ret,
             distance: env.qpos()[0] - x0,
-        };
-        match format {
-            Format::Json => print_json(&r),
-            Format::Text => {
-                println!(
-                    "wrote {}: {frames} frames, {steps} steps, return {ret:.1}, moved {:+.2} m",
-                    out.display(),
-                    r.distance
-                );
-                Ok(())
-            }
+        })
+    }
+
+    /// The GIF being written: a view fitted once to the body's starting pose (so every frame
+    /// is drawn at the same scale), and the title every frame carries.
+    struct Film {
+        view: View,
+        title: String,
+        gif: GifWriter,
+    }
+
+    impl Film {
+        /// Width and height of every frame, pixels.
+        const SIZE: (usize, usize) = (640, 360);
+
+        fn create(name: &str, env: &Locomotion, out: &Path, title: String) -> Result<Film> {
+            let caps = env.capsules();
+            let (w, h) = Film::SIZE;
+            let view = View::fit(name, &caps, w, h);
+            let gif = GifWriter::create(out, w, h)?;
+            Ok(Film { view, title, gif })
+        }
+
+        /// Adds the body as it is now, following it along x, with a status line.
+        fn frame(&mut self, env: &Locomotion, status: &str, delay: u16) -> Result<()> {
+            let caps = env.capsules();
+            let mut c = self.view.draw(&caps, Some(env.qpos()[0]));
+            caption(&mut c, &self.title);
+            c.text(12, 36, status, 1, canvas::INK);
+            self.gif.frame(&c, delay)
+        }
+
+        /// Writes the end of the GIF.
+        fn finish(self) -> Result<()> {
+            self.gif.finish()
         }
     }
 

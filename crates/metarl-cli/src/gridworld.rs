@@ -210,27 +210,14 @@ fn resolve(world: &WorldArgs, learn: Option<&LearnArgs>) -> Result<Resolved> {
     lab::resolve_config(&layers(world, learn)?)
 }
 
+/// Runs `metarl gridworld ...`.
 pub fn run(cmd: GridCmd) -> Result<()> {
     match cmd {
         GridCmd::Solve {
             world,
             method,
             format,
-        } => {
-            let r = resolve(&world, None)?;
-            let method = match method {
-                Method::ValueIteration => SolveMethod::ValueIteration,
-                Method::PolicyIteration => SolveMethod::PolicyIteration,
-            };
-            let (report, sol) = lab::solve_report(&r.world, method);
-            match format {
-                Format::Json => print_json(&report),
-                Format::Text => {
-                    print!("{}", lab::solve_text(&r.world, &sol));
-                    Ok(())
-                }
-            }
-        }
+        } => solve(&world, method, format),
         GridCmd::Learn {
             world,
             learn,
@@ -241,20 +228,13 @@ pub fn run(cmd: GridCmd) -> Result<()> {
             quiet,
             format,
         } => {
-            let r = resolve(&world, Some(&learn))?;
             let opts = LearnOptions {
+                // `--format json` is for scripts: it implies --quiet.
                 run: RunOptions::new(runs, out, 1, quiet || format == Format::Json),
                 gif,
                 png,
             };
-            let summary = lab::learn(&r, &opts)?;
-            match format {
-                Format::Json => print_json(&summary),
-                Format::Text => {
-                    print!("{}", summary.to_text());
-                    Ok(())
-                }
-            }
+            learn_run(&world, &learn, &opts, format)
         }
         GridCmd::Show { world } => {
             let r = resolve(&world, None)?;
@@ -267,50 +247,103 @@ pub fn run(cmd: GridCmd) -> Result<()> {
             seeds,
             quiet,
             format,
-        } => {
-            let r = resolve(&world, Some(&learn))?;
-            if seeds == 0 {
-                return Err(Error::invalid("--seeds", 0, "an integer >= 1"));
-            }
-            let results = lab::compare_exploration(&r, seeds, quiet || format == Format::Json)?;
-            match format {
-                Format::Json => print_json(&results),
-                Format::Text => {
-                    // Means over seeds, in episodes (1-based; episodes+1 counts "never").
-                    println!(
-                        "{} over {} seeds, {} episodes each (means over seeds)\n{:<16} {:>14} {:>14} {:>14} {:>8} {:>19} {:>12}",
-                        r.world.name,
-                        seeds,
-                        r.config.episodes,
-                        "strategy",
-                        "doorway found",
-                        "(steps)",
-                        "first success",
-                        "never",
-                        "episodes to optimal",
-                        "mean return"
-                    );
-                    for x in results {
-                        let show = |v: Option<f64>| {
-                            v.map_or_else(|| "-".to_string(), |d| format!("{d:.1}"))
-                        };
-                        println!(
-                            "{:<16} {:>14} {:>14} {:>14.1} {:>8} {:>19.1} {:>12.4}",
-                            serde_json::to_value(x.strategy)
-                                .ok()
-                                .and_then(|v| v.as_str().map(String::from))
-                                .unwrap_or_default(),
-                            show(x.mean_first_doorway),
-                            show(x.mean_steps_to_doorway),
-                            x.mean_first_success,
-                            x.never_succeeded,
-                            x.mean_episodes_to_optimal,
-                            x.mean_return
-                        );
-                    }
-                    Ok(())
-                }
-            }
+        } => compare(
+            &world,
+            &learn,
+            seeds,
+            quiet || format == Format::Json,
+            format,
+        ),
+    }
+}
+
+/// `gridworld solve`: V*, Q* and the policy of the exact solution.
+fn solve(world: &WorldArgs, method: Method, format: Format) -> Result<()> {
+    let r = resolve(world, None)?;
+    let method = match method {
+        Method::ValueIteration => SolveMethod::ValueIteration,
+        Method::PolicyIteration => SolveMethod::PolicyIteration,
+    };
+    let (report, sol) = lab::solve_report(&r.world, method);
+    match format {
+        Format::Json => print_json(&report),
+        Format::Text => {
+            print!("{}", lab::solve_text(&r.world, &sol));
+            Ok(())
         }
+    }
+}
+
+/// `gridworld learn`: one learner into a run folder (and the pictures asked for in `opts`).
+fn learn_run(
+    world: &WorldArgs,
+    learn: &LearnArgs,
+    opts: &LearnOptions,
+    format: Format,
+) -> Result<()> {
+    let r = resolve(world, Some(learn))?;
+    let summary = lab::learn(&r, opts)?;
+    match format {
+        Format::Json => print_json(&summary),
+        Format::Text => {
+            print!("{}", summary.to_text());
+            Ok(())
+        }
+    }
+}
+
+/// `gridworld compare`: every exploration strategy over `seeds` seeds.
+fn compare(
+    world: &WorldArgs,
+    learn: &LearnArgs,
+    seeds: u64,
+    quiet: bool,
+    format: Format,
+) -> Result<()> {
+    let r = resolve(world, Some(learn))?;
+    if seeds == 0 {
+        return Err(Error::invalid("--seeds", 0, "an integer >= 1"));
+    }
+    let results = lab::compare_exploration(&r, seeds, quiet)?;
+    match format {
+        Format::Json => print_json(&results),
+        Format::Text => {
+            print_comparison(&r, seeds, &results);
+            Ok(())
+        }
+    }
+}
+
+/// The text table of `gridworld compare`: one row per strategy.
+fn print_comparison(r: &Resolved, seeds: u64, results: &[lab::ExplorationResult]) {
+    // Means over seeds, in episodes (1-based; episodes+1 counts "never").
+    println!(
+        "{} over {} seeds, {} episodes each (means over seeds)\n{:<16} {:>14} {:>14} {:>14} {:>8} {:>19} {:>12}",
+        r.world.name,
+        seeds,
+        r.config.episodes,
+        "strategy",
+        "doorway found",
+        "(steps)",
+        "first success",
+        "never",
+        "episodes to optimal",
+        "mean return"
+    );
+    for x in results {
+        let show = |v: Option<f64>| v.map_or_else(|| "-".to_string(), |d| format!("{d:.1}"));
+        println!(
+            "{:<16} {:>14} {:>14} {:>14.1} {:>8} {:>19.1} {:>12.4}",
+            serde_json::to_value(x.strategy)
+                .ok()
+                .and_then(|v| v.as_str().map(String::from))
+                .unwrap_or_default(),
+            show(x.mean_first_doorway),
+            show(x.mean_steps_to_doorway),
+            x.mean_first_success,
+            x.never_succeeded,
+            x.mean_episodes_to_optimal,
+            x.mean_return
+        );
     }
 }

@@ -9,7 +9,7 @@ use metarl_lab::studies::morphology::{
 };
 use metarl_records::config::Layer;
 use metarl_records::run::RunOptions;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// Arguments of `metarl study morphology`.
 #[derive(Args, Debug)]
@@ -89,57 +89,14 @@ pub struct MorphologyArgs {
     format: Format,
 }
 
-/// Runs `metarl study morphology`.
+/// Runs `metarl study morphology`: draws a figure (`--figure`), reports a study's state
+/// (`--status`), or runs a study, new or resumed.
 pub fn run(a: MorphologyArgs) -> Result<()> {
     if let (Some(png), Some(dirs)) = (&a.figure, &a.studies) {
-        if study_flags(&a) || a.resume.is_some() || a.status.is_some() || a.threads.is_some() {
-            return Err(Error::Usage(
-                "--figure only draws studies' curves; only --studies and --format may be given \
-                 with it"
-                    .into(),
-            ));
-        }
-        let canvas = morphology::figure(dirs)?;
-        canvas.save_png(png)?;
-        let out = serde_json::json!({
-            "figure": png,
-            "panels": dirs.len(),
-            "width": canvas.width,
-            "height": canvas.height,
-        });
-        return match a.format {
-            Format::Json => print_json(&out),
-            Format::Text => {
-                println!(
-                    "{}: {} panels, {}x{} px",
-                    png.display(),
-                    dirs.len(),
-                    canvas.width,
-                    canvas.height
-                );
-                Ok(())
-            }
-        };
+        return figure(&a, png, dirs);
     }
     if let Some(dir) = &a.status {
-        if study_flags(&a) || a.resume.is_some() || a.threads.is_some() {
-            return Err(Error::Usage(
-                "--status only reads a study's run folder; only --format may be given with it"
-                    .into(),
-            ));
-        }
-        let cells = morphology::status(dir)?;
-        return match a.format {
-            Format::Json => print_json(&cells),
-            Format::Text => {
-                print_status(&cells);
-                let board = dir.join(morphology::BOARD);
-                if board.is_dir() {
-                    println!("curves: tensorboard --logdir {}", board.display());
-                }
-                Ok(())
-            }
-        };
+        return status(&a, dir);
     }
     let threads = threads(a.threads)?;
     let new_study = study_flags(&a);
@@ -168,6 +125,59 @@ pub fn run(a: MorphologyArgs) -> Result<()> {
         Format::Json => print_json(&summary),
         Format::Text => {
             print_summary(&summary);
+            Ok(())
+        }
+    }
+}
+
+/// `--figure PNG --studies DIRS`: the seed's figure of the given studies, one panel each.
+fn figure(a: &MorphologyArgs, png: &Path, dirs: &[PathBuf]) -> Result<()> {
+    if study_flags(a) || a.resume.is_some() || a.status.is_some() || a.threads.is_some() {
+        return Err(Error::Usage(
+            "--figure only draws studies' curves; only --studies and --format may be given \
+             with it"
+                .into(),
+        ));
+    }
+    let canvas = morphology::figure(dirs)?;
+    canvas.save_png(png)?;
+    let out = serde_json::json!({
+        "figure": png,
+        "panels": dirs.len(),
+        "width": canvas.width,
+        "height": canvas.height,
+    });
+    match a.format {
+        Format::Json => print_json(&out),
+        Format::Text => {
+            println!(
+                "{}: {} panels, {}x{} px",
+                png.display(),
+                dirs.len(),
+                canvas.width,
+                canvas.height
+            );
+            Ok(())
+        }
+    }
+}
+
+/// `--status DIR`: where every cell of the study in `dir` stands.
+fn status(a: &MorphologyArgs, dir: &Path) -> Result<()> {
+    if study_flags(a) || a.resume.is_some() || a.threads.is_some() {
+        return Err(Error::Usage(
+            "--status only reads a study's run folder; only --format may be given with it".into(),
+        ));
+    }
+    let cells = morphology::status(dir)?;
+    match a.format {
+        Format::Json => print_json(&cells),
+        Format::Text => {
+            print_status(&cells);
+            let board = dir.join(morphology::BOARD);
+            if board.is_dir() {
+                println!("curves: tensorboard --logdir {}", board.display());
+            }
             Ok(())
         }
     }
