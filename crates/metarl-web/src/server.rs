@@ -305,50 +305,17 @@ impl RateLimit {
     }
 }
 
+/// One tab's socket from admission to its end: refused when every slot is taken; else the
+/// session starts, greets the page, and is then driven by the page's messages and the
+/// snapshot clock (whichever is ready first, each time round) until the tab goes away.
 async fn run_session(mut socket: WebSocket, app: Arc<App>) {
     let Some(slot) = app.admit() else {
-        let message = format!(
-            "the server is busy: {} sessions are open, the limit (--max-sessions). Close another tab and reload.",
-            app.max_sessions
-        );
-        log(&format!("refused a session: {} open", app.max_sessions));
-        let _ = send(&mut socket, &ServerMsg::Error { message }).await;
-        let close = CloseFrame {
-            code: 1013,
-            reason: "too many sessions".into(),
-        };
-        let _ = socket.send(Message::Close(Some(close))).await;
+        refuse_busy(&mut socket, &app).await;
         return;
     };
-    let limits = SessionLimits {
-        max_sessions: app.max_sessions,
-        snapshots_per_second: SNAPSHOTS_PER_SECOND,
+    let Some(mut session) = open_session(&mut socket, &app, &slot).await else {
+        return;
     };
-    let mut session = match Session::new(slot.id, limits) {
-        Ok(s) => s,
-        Err(e) => {
-            log(&format!("session {}: cannot start: {e}", slot.id));
-            let _ = send(
-                &mut socket,
-                &ServerMsg::Error {
-                    message: format!("cannot start a session: {e}"),
-                },
-            )
-            .await;
-            return;
-        }
-    };
-    log(&format!(
-        "session {} opened ({} of at most {} open)",
-        slot.id,
-        app.active.load(Ordering::SeqCst),
-        app.max_sessions
-    ));
-    for msg in session.greeting() {
-        if !send(&mut socket, &msg).await {
-            return;
-        }
-    }
     let period = Duration::from_secs(1) / SNAPSHOTS_PER_SECOND;
     let mut tick = tokio::time::interval(period);
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
@@ -360,31 +327,10 @@ async fn run_session(mut socket: WebSocket, app: Arc<App>) {
     loop {
         tokio::select! {
             incoming = socket.recv() => {
-                let replies = match incoming {
-                    None | Some(Ok(Message::Close(_))) => break,
-                    Some(Err(e)) => {
-                        log(&format!("session {}: connection error: {e}", slot.id));
-                        break;
-                    }
-                    Some(Ok(Message::Ping(_) | Message::Pong(_))) => continue,
-                    Some(Ok(Message::Binary(b))) => Err(Error::Usage(format!(
-                        "binary message of {} bytes rejected: send JSON text", b.len()
-                    ))),
-                    Some(Ok(Message::Text(text))) => match rate.take(Instant::now()) {
-                        Ok(()) => session.handle_text(text.as_str()),
-                        Err(true) => Err(Error::Usage(format!(
-                            "too many messages: at most {MAX_MESSAGES_PER_SECOND} per second are accepted; the rest of this second's are dropped"
-                        ))),
-                        Err(false) => continue,
-                    },
-                };
-                let replies = match replies {
-                    Ok(r) => r,
-                    Err(e) => {
-                        log(&format!("session {}: rejected a message: {e}", slot.id));
-                        // The settings go along so the page can put its controls back.
-                        vec![ServerMsg::Error { message: e.to_string() }, ServerMsg::Settings(session.settings().clone())]
-                    }
+                let replies = match on_incoming(incoming, &mut rate, &mut session, slot.id) {
+                    Incoming::End => break,
+                    Incoming::Ignore => continue,
+                    Incoming::Reply(replies) => replies,
                 };
                 for msg in &replies {
                     if !send(&mut socket, msg).await {
@@ -403,6 +349,111 @@ async fn run_session(mut socket: WebSocket, app: Arc<App>) {
         }
     }
     drop(slot);
+}
+
+/// Tells a tab that arrived while every slot was taken why, and closes its socket with
+/// "try again later" (1013).
+async fn refuse_busy(socket: &mut WebSocket, app: &App) {
+    let message = format!(
+        "the server is busy: {} sessions are open, the limit (--max-sessions). Close another tab and reload.",
+        app.max_sessions
+    );
+    log(&format!("refused a session: {} open", app.max_sessions));
+    let _ = send(socket, &ServerMsg::Error { message }).await;
+    let close = CloseFrame {
+        code: 1013,
+        reason: "too many sessions".into(),
+    };
+    let _ = socket.send(Message::Close(Some(close))).await;
+}
+
+/// Starts the session of an admitted tab and sends its greeting. `None` when it cannot start
+/// (the tab is told why) or the tab is gone before the greeting is out.
+async fn open_session(socket: &mut WebSocket, app: &App, slot: &Slot) -> Option<Session> {
+    let limits = SessionLimits {
+        max_sessions: app.max_sessions,
+        snapshots_per_second: SNAPSHOTS_PER_SECOND,
+    };
+    let session = match Session::new(slot.id, limits) {
+        Ok(s) => s,
+        Err(e) => {
+            log(&format!("session {}: cannot start: {e}", slot.id));
+            let _ = send(
+                socket,
+                &ServerMsg::Error {
+                    message: format!("cannot start a session: {e}"),
+                },
+            )
+            .await;
+            return None;
+        }
+    };
+    log(&format!(
+        "session {} opened ({} of at most {} open)",
+        slot.id,
+        app.active.load(Ordering::SeqCst),
+        app.max_sessions
+    ));
+    for msg in session.greeting() {
+        if !send(socket, &msg).await {
+            return None;
+        }
+    }
+    Some(session)
+}
+
+/// What the session loop does with one event of the socket.
+enum Incoming {
+    /// The tab closed the socket, or the connection broke.
+    End,
+    /// Nothing to answer: a ping or pong (the transport answers pings itself), or a message
+    /// dropped by the rate limit after it was reported.
+    Ignore,
+    /// Messages for the tab.
+    Reply(Vec<ServerMsg>),
+}
+
+/// Handles one event of session `id`'s socket, per kind of message: JSON text goes to the
+/// session (within the rate limit), binary is refused, control frames end or are ignored.
+/// A refused message is answered with the reason and the current settings.
+fn on_incoming(
+    incoming: Option<std::result::Result<Message, axum::Error>>,
+    rate: &mut RateLimit,
+    session: &mut Session,
+    id: u64,
+) -> Incoming {
+    let replies = match incoming {
+        None | Some(Ok(Message::Close(_))) => return Incoming::End,
+        Some(Err(e)) => {
+            log(&format!("session {id}: connection error: {e}"));
+            return Incoming::End;
+        }
+        Some(Ok(Message::Ping(_) | Message::Pong(_))) => return Incoming::Ignore,
+        Some(Ok(Message::Binary(b))) => Err(Error::Usage(format!(
+            "binary message of {} bytes rejected: send JSON text",
+            b.len()
+        ))),
+        Some(Ok(Message::Text(text))) => match rate.take(Instant::now()) {
+            Ok(()) => session.handle_text(text.as_str()),
+            Err(true) => Err(Error::Usage(format!(
+                "too many messages: at most {MAX_MESSAGES_PER_SECOND} per second are accepted; the rest of this second's are dropped"
+            ))),
+            Err(false) => return Incoming::Ignore,
+        },
+    };
+    Incoming::Reply(match replies {
+        Ok(r) => r,
+        Err(e) => {
+            log(&format!("session {id}: rejected a message: {e}"));
+            // The settings go along so the page can put its controls back.
+            vec![
+                ServerMsg::Error {
+                    message: e.to_string(),
+                },
+                ServerMsg::Settings(session.settings().clone()),
+            ]
+        }
+    })
 }
 
 #[cfg(test)]
