@@ -47,6 +47,10 @@ pub struct TrainArgs {
     /// with it).
     #[arg(long, value_name = "RUN_DIR")]
     resume: Option<PathBuf>,
+    /// With --resume: start a finished run whose checkpoint is gone over from step 0,
+    /// replacing its metrics and summary (refused without this flag).
+    #[arg(long, requires = "resume")]
+    restart: bool,
     /// No progress bar.
     #[arg(long, short)]
     quiet: bool,
@@ -119,7 +123,8 @@ fn layers(a: &TrainArgs) -> Result<Vec<Layer>> {
 
 /// Runs `metarl train`.
 pub fn run(a: TrainArgs) -> Result<()> {
-    let opts = RunOptions::new(a.runs.clone(), a.out.clone(), 1, a.quiet);
+    let mut opts = RunOptions::new(a.runs.clone(), a.out.clone(), 1, a.quiet);
+    opts.restart = a.restart;
     let summary = match &a.resume {
         Some(dir) => {
             let conflicting = a.algo.is_some()

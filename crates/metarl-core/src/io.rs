@@ -99,6 +99,29 @@ fn sync_dir(dir: &Path) {
     let _ = dir;
 }
 
+/// Checks, before any work, that a file can be written at `path` (given by the user with a
+/// flag such as `--gif`): its folder is created if needed and a temporary is made there and
+/// removed again. The error is a usage error (exit code 2) naming `flag` and the path, so a
+/// long run never ends in a failed write.
+pub fn check_writable(path: &Path, flag: &str) -> Result<()> {
+    if path.is_dir() {
+        return Err(Error::Usage(format!(
+            "{flag} {}: is a folder; give a file path",
+            path.display()
+        )));
+    }
+    AtomicFile::create(path).map(drop).map_err(|e| {
+        let why = match &e {
+            Error::Io { source, .. } => source.to_string(),
+            other => other.to_string(),
+        };
+        Error::Usage(format!(
+            "{flag} {}: cannot write there ({why})",
+            path.display()
+        ))
+    })
+}
+
 /// Writes `bytes` to `path` atomically ([`AtomicFile`]).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     let mut f = AtomicFile::create(path)?;
@@ -247,6 +270,25 @@ mod tests {
             read_input_text(&dir.join("ok.toml"), "config", 16).unwrap(),
             "a = 1"
         );
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn output_paths_are_checked_without_leaving_anything() {
+        let dir = scratch("writable");
+        let target = dir.join("sub").join("a.gif");
+        check_writable(&target, "--gif").unwrap();
+        assert!(!target.exists());
+        assert!(names(&dir.join("sub")).is_empty());
+        let e = check_writable(Path::new("/proc/x/a.gif"), "--gif").unwrap_err();
+        assert!(
+            e.to_string()
+                .starts_with("--gif /proc/x/a.gif: cannot write there"),
+            "{e}"
+        );
+        assert_eq!(e.exit_code(), 2);
+        let e = check_writable(&dir, "--png").unwrap_err();
+        assert!(e.to_string().contains("is a folder"), "{e}");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 

@@ -27,6 +27,9 @@ pub struct RunOptions {
     /// Stop as if interrupted after this much progress (a run's iterations, a morphology
     /// cell's env steps); for tests of resuming.
     pub stop_after: Option<u64>,
+    /// On resume, start a finished run whose checkpoint is gone over from step 0 (refused
+    /// without it, so a finished run is never overwritten by accident).
+    pub restart: bool,
 }
 
 impl Default for RunOptions {
@@ -37,6 +40,7 @@ impl Default for RunOptions {
             quiet: false,
             threads: 1,
             stop_after: None,
+            restart: false,
         }
     }
 }
@@ -51,6 +55,7 @@ impl RunOptions {
             quiet,
             threads,
             stop_after: None,
+            restart: false,
         }
     }
 }

@@ -329,6 +329,10 @@ async fn run_session(mut socket: WebSocket, app: Arc<App>) {
             incoming = socket.recv() => {
                 let replies = match on_incoming(incoming, &mut rate, &mut session, slot.id) {
                     Incoming::End => break,
+                    Incoming::Close(frame) => {
+                        let _ = socket.send(Message::Close(Some(frame))).await;
+                        break;
+                    }
                     Incoming::Ignore => continue,
                     Incoming::Reply(replies) => replies,
                 };
@@ -411,6 +415,30 @@ enum Incoming {
     Ignore,
     /// Messages for the tab.
     Reply(Vec<ServerMsg>),
+    /// The tab sent a frame the transport refuses: close with this code and reason.
+    Close(CloseFrame),
+}
+
+/// The close frame for input the transport itself refuses, as RFC 6455 numbers them: 1009
+/// for a message over the transport's size limit, 1007 for a text frame that is not UTF-8.
+/// Other connection errors (a reset, a protocol violation) just end the session.
+fn refusal(e: axum::Error) -> Option<CloseFrame> {
+    let inner = e.into_inner();
+    match inner.downcast_ref::<tungstenite::Error>()? {
+        tungstenite::Error::Capacity(_) => Some(CloseFrame {
+            code: 1009,
+            reason: format!(
+                "message too big: at most {} bytes are read",
+                16 * MAX_MESSAGE_BYTES
+            )
+            .into(),
+        }),
+        tungstenite::Error::Utf8(_) => Some(CloseFrame {
+            code: 1007,
+            reason: "text message is not valid UTF-8".into(),
+        }),
+        _ => None,
+    }
 }
 
 /// Handles one event of session `id`'s socket, per kind of message: JSON text goes to the
@@ -426,7 +454,7 @@ fn on_incoming(
         None | Some(Ok(Message::Close(_))) => return Incoming::End,
         Some(Err(e)) => {
             log(&format!("session {id}: connection error: {e}"));
-            return Incoming::End;
+            return refusal(e).map_or(Incoming::End, Incoming::Close);
         }
         Some(Ok(Message::Ping(_) | Message::Pong(_))) => return Incoming::Ignore,
         Some(Ok(Message::Binary(b))) => Err(Error::Usage(format!(

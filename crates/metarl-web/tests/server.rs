@@ -234,3 +234,46 @@ async fn the_session_limit_holds_and_frees_slots() {
         "a slot came free after the first session closed"
     );
 }
+
+/// The close frame the server ends the socket with (skipping the messages before it).
+async fn close_frame(ws: &mut Ws) -> (u16, String) {
+    loop {
+        let msg = tokio::time::timeout(Duration::from_secs(10), ws.next())
+            .await
+            .expect("the server closes within 10 s");
+        match msg {
+            Some(Ok(Message::Close(Some(f)))) => return (f.code.into(), f.reason.to_string()),
+            Some(Ok(Message::Close(None))) | None => panic!("closed without a code"),
+            Some(Ok(_)) => continue,
+            Some(Err(e)) => panic!("the connection was dropped without a close frame: {e}"),
+        }
+    }
+}
+
+#[tokio::test]
+async fn frames_the_transport_refuses_get_their_close_code_and_reason() {
+    use tokio_tungstenite::tungstenite::protocol::frame::Frame;
+    use tokio_tungstenite::tungstenite::protocol::frame::coding::{Data, OpCode};
+    let addr = start(2).await;
+    // Over the transport's size limit (16 x the protocol's 4096 bytes): 1009, "too big".
+    let mut ws = connect(addr).await;
+    next_of(&mut ws, "hello").await;
+    send(&mut ws, &"x".repeat(100_000)).await;
+    let (code, reason) = close_frame(&mut ws).await;
+    assert_eq!(code, 1009, "{reason}");
+    assert!(
+        reason.contains("too big") && reason.contains("65536"),
+        "{reason}"
+    );
+    // A text frame that is not UTF-8: 1007.
+    let mut ws = connect(addr).await;
+    next_of(&mut ws, "hello").await;
+    let frame = Frame::message(vec![b'{', 0xff, 0xfe, b'}'], OpCode::Data(Data::Text), true);
+    ws.send(Message::Frame(frame)).await.unwrap();
+    let (code, reason) = close_frame(&mut ws).await;
+    assert_eq!(code, 1007, "{reason}");
+    assert!(reason.contains("UTF-8"), "{reason}");
+    // The server is still there for the next tab.
+    let mut ws = connect(addr).await;
+    next_of(&mut ws, "hello").await;
+}

@@ -54,8 +54,14 @@ impl Validate for GridworldConfig {
         if self.map.is_empty() {
             validate::one_of("scenario", &self.scenario, &SCENARIOS)?;
         }
-        validate::at_least("episodes", self.episodes, 1)?;
-        validate::at_least("gif_frames", self.gif_frames, 2)?;
+        metarl_core::limits::in_range(
+            "episodes",
+            self.episodes,
+            1,
+            metarl_core::limits::MAX_EPISODES,
+        )?;
+        // Each GIF frame keeps a Q-table snapshot until the GIF is written.
+        metarl_core::limits::in_range("gif_frames", self.gif_frames, 2, 10_000)?;
         self.env.validate()?;
         self.learner.validate()?;
         self.exploration.validate()
@@ -309,6 +315,13 @@ fn frame_schedule(episodes: u64, frames: u64) -> Vec<u64> {
 
 /// Trains a tabular learner on a resolved config and writes its run folder.
 pub fn learn(resolved: &Resolved, opts: &LearnOptions) -> Result<LearnSummary> {
+    // Before any learning: a bad --gif/--png path must not cost the run.
+    if let Some(p) = &opts.gif {
+        metarl_core::io::check_writable(p, "--gif")?;
+    }
+    if let Some(p) = &opts.png {
+        metarl_core::io::check_writable(p, "--png")?;
+    }
     let cfg = &resolved.config;
     let world = &resolved.world;
     let judge = Judge::new(world);

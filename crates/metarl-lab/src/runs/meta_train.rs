@@ -409,7 +409,7 @@ pub fn resume(
             run_dir.display()
         )));
     }
-    let run = RunDir::open(run_dir)?;
+    let run = RunDir::open_exclusive(run_dir)?;
     config.validate()?;
     let on_disk = load_config(run_dir)?;
     if strip_driving(&on_disk) != strip_driving(config) {
@@ -727,6 +727,7 @@ mod tests {
             quiet: true,
             threads: 1,
             stop_after: None,
+            restart: false,
         };
         let s = run(&cfg, &exec, &opts).unwrap();
         assert!(s.complete && s.iterations == 2 && s.jobs == 4, "{s:?}");
@@ -761,6 +762,7 @@ mod tests {
                 quiet: true,
                 threads: 1,
                 stop_after,
+                restart: false,
             };
             let full_dir = root.join(format!("{method}-full"));
             let full = run(&cfg, &exec, &opts(&full_dir, None)).unwrap();
@@ -820,6 +822,7 @@ mod tests {
             quiet: true,
             threads: 1,
             stop_after: Some(1),
+            restart: false,
         };
         run(&cfg, &exec, &opts).unwrap();
         let err = |d: &Path, c: &MetaTrainConfig| {

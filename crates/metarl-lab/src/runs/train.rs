@@ -393,9 +393,10 @@ pub struct TrainSummary {
     /// FNV-1a hash of the final parameters' bits, as 16 hex digits (equal for bit-identical
     /// parameters).
     pub params_fingerprint: String,
-    /// Wall-clock seconds of this process's share of the run.
+    /// Wall-clock seconds of the whole run over all its sittings (what an interrupted sitting
+    /// computed after its last checkpoint is not counted: the resume computed it again).
     pub wall_seconds: f64,
-    /// Environment steps per second in this process.
+    /// Environment steps per second over the whole run.
     pub sps: f64,
     /// The run folder.
     pub run_dir: PathBuf,
@@ -497,6 +498,10 @@ struct RunState {
     train_episodes: u64,
     /// Recent episodes: (return bits, success).
     recent: Vec<(u64, bool)>,
+    /// Wall-clock seconds of the earlier sittings up to this checkpoint, so a resumed run's
+    /// `wall_seconds` and `sps` cover all of it (absent in checkpoints of older builds).
+    #[serde(default)]
+    wall_seconds: f64,
 }
 
 /// Starts a new run of `config` in a new run folder.
@@ -538,16 +543,54 @@ pub fn resume_with_envs(
     opts: &RunOptions,
     make: &dyn Fn(usize) -> Result<Box<dyn Env>>,
 ) -> Result<TrainSummary> {
-    let run = RunDir::open(run_dir)?;
+    let run = RunDir::open_exclusive(run_dir)?;
+    if let Some(done) = finished_summary(&run)? {
+        // A finished run stays as it is: no new TensorBoard folder, no rewritten summary.
+        if !opts.quiet {
+            eprintln!(
+                "{}: the run finished already ({} iterations, {} steps); nothing to resume",
+                run_dir.display(),
+                done.iterations,
+                done.global_step
+            );
+        }
+        return Ok(done);
+    }
     let ck_path = run.file(CHECKPOINT);
     let ck = if ck_path.exists() {
         let ck = Checkpoint::load(&ck_path)?;
         metarl_records::run::warn_if_other_kernels(&ck);
         Some(ck)
+    } else if run.file("summary.json").exists() && !opts.restart {
+        // Finished once, then its checkpoint went: resuming would silently retrain from step 0
+        // over the finished run's metrics and summary.
+        return Err(Error::Usage(format!(
+            "{} holds a finished run whose {CHECKPOINT} is gone: it cannot continue; start it \
+             over from step 0 with --restart (its metrics.csv and summary.json are replaced), or \
+             train a new run with --config {}",
+            run_dir.display(),
+            run.file("config.toml").display()
+        )));
     } else {
+        // Interrupted before its first checkpoint: starting over loses nothing, because the
+        // same seeds recompute the same steps.
         None
     };
     run_loop(&run, config, ck, opts, make)
+}
+
+/// The summary of a run that completed and still has the checkpoint it completed with.
+fn finished_summary(run: &RunDir) -> Result<Option<TrainSummary>> {
+    let path = run.file("summary.json");
+    if !path.exists() || !run.file(CHECKPOINT).exists() {
+        return Ok(None);
+    }
+    let text = metarl_core::io::read_to_string(&path)?;
+    let summary: TrainSummary = serde_json::from_str(&text).map_err(|e| Error::Corrupt {
+        path: path.clone(),
+        what: format!("not a run summary: {e}"),
+    })?;
+    Ok(summary.complete.then_some(summary))
 }
 
 /// Reads a run folder's `config.toml` (validated).
@@ -746,7 +789,7 @@ fn run_loop(
     let bar = progress::bar(iterations, config.algo.name(), opts.quiet);
     bar.set_position(state.iteration);
     let started = Instant::now();
-    let steps_at_start = learner.steps_done();
+    let wall_before = state.wall_seconds;
     let mut complete = state.iteration >= iterations;
     while state.iteration < iterations {
         if opts.stop_after.is_some_and(|s| state.iteration >= s) {
@@ -757,6 +800,7 @@ fn run_loop(
         bar.set_position(state.iteration);
         if state.iteration % config.checkpoint_every == 0 || state.iteration == iterations {
             state.recent = recent.saved();
+            state.wall_seconds = wall_before + started.elapsed().as_secs_f64();
             save_checkpoint(run, learner.as_ref(), &vec, &state, config)?;
         }
         complete = state.iteration >= iterations;
@@ -767,7 +811,7 @@ fn run_loop(
     } else {
         None
     };
-    let wall = started.elapsed().as_secs_f64();
+    let wall = wall_before + started.elapsed().as_secs_f64();
     let summary = TrainSummary {
         algo: config.algo,
         env: config.env_name()?.to_string(),
@@ -781,7 +825,7 @@ fn run_loop(
         eval,
         params_fingerprint: hex(learner.fingerprint()),
         wall_seconds: wall,
-        sps: (learner.steps_done() - steps_at_start) as f64 / wall.max(1e-9),
+        sps: learner.steps_done() as f64 / wall.max(1e-9),
         run_dir: run.path.clone(),
     };
     if complete {
@@ -880,6 +924,7 @@ mod tests {
             quiet: true,
             threads: 1,
             stop_after: None,
+            restart: false,
         };
         (cfg, opts)
     }
@@ -941,6 +986,7 @@ mod tests {
             Some(2),
             &RunOptions {
                 stop_after: None,
+                restart: false,
                 ..opts_b.clone()
             },
         )
@@ -1009,6 +1055,7 @@ mod tests {
             quiet: true,
             threads: 1,
             stop_after: None,
+            restart: false,
         };
         (cfg, opts)
     }

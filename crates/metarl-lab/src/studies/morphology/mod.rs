@@ -792,7 +792,7 @@ fn open_run(config: &MorphologyConfig, opts: &MorphologyOptions) -> Result<RunDi
                 dir.display()
             )));
         }
-        return RunDir::open(dir);
+        return RunDir::open_exclusive(dir);
     }
     if let Some(dir) = opts.run.out.as_deref()
         && dir.join("config.toml").exists()
