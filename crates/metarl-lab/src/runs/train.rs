@@ -544,6 +544,14 @@ pub fn resume_with_envs(
     make: &dyn Fn(usize) -> Result<Box<dyn Env>>,
 ) -> Result<TrainSummary> {
     let run = RunDir::open_exclusive(run_dir)?;
+    let ck_path = run.file(CHECKPOINT);
+    let ck = if ck_path.exists() {
+        let ck = Checkpoint::load(&ck_path)?;
+        check_saved_config(&run, config, &ck)?;
+        Some(ck)
+    } else {
+        None
+    };
     if let Some(done) = finished_summary(&run)? {
         // A finished run stays as it is: no new TensorBoard folder, no rewritten summary.
         if !opts.quiet {
@@ -556,11 +564,8 @@ pub fn resume_with_envs(
         }
         return Ok(done);
     }
-    let ck_path = run.file(CHECKPOINT);
-    let ck = if ck_path.exists() {
-        let ck = Checkpoint::load(&ck_path)?;
-        metarl_records::run::warn_if_other_kernels(&ck);
-        Some(ck)
+    if let Some(ck) = &ck {
+        metarl_records::run::warn_if_other_kernels(ck);
     } else if run.file("summary.json").exists() && !opts.restart {
         // Finished once, then its checkpoint went: resuming would silently retrain from step 0
         // over the finished run's metrics and summary.
@@ -571,11 +576,9 @@ pub fn resume_with_envs(
             run_dir.display(),
             run.file("config.toml").display()
         )));
-    } else {
-        // Interrupted before its first checkpoint: starting over loses nothing, because the
-        // same seeds recompute the same steps.
-        None
-    };
+    }
+    // Without a checkpoint the run was interrupted before its first one: starting over loses
+    // nothing, because the same seeds recompute the same steps.
     run_loop(&run, config, ck, opts, make)
 }
 
@@ -657,14 +660,8 @@ fn strip_threads(c: &TrainConfig) -> TrainConfig {
     }
 }
 
-/// The learner and progress a checkpoint holds (its batch of environments restored into
-/// `vec`); the checkpoint must have been written with this config but for `threads`.
-fn resume_learner(
-    run: &RunDir,
-    config: &TrainConfig,
-    ck: &Checkpoint,
-    vec: &mut VecEnv,
-) -> Result<(Box<dyn Learner>, RunState)> {
+/// A checkpoint continues only the config it was written with (but for `threads`).
+fn check_saved_config(run: &RunDir, config: &TrainConfig, ck: &Checkpoint) -> Result<()> {
     let saved = ck.require_meta("config")?;
     if saved != metarl_records::config::to_toml_string(&strip_threads(config))? {
         return Err(Error::Usage(format!(
@@ -674,6 +671,18 @@ fn resume_learner(
             run.file("config.toml").display()
         )));
     }
+    Ok(())
+}
+
+/// The learner and progress a checkpoint holds (its batch of environments restored into
+/// `vec`); the checkpoint must have been written with this config but for `threads`.
+fn resume_learner(
+    run: &RunDir,
+    config: &TrainConfig,
+    ck: &Checkpoint,
+    vec: &mut VecEnv,
+) -> Result<(Box<dyn Learner>, RunState)> {
+    check_saved_config(run, config, ck)?;
     let learner = config
         .algo
         .load(ck, vec.observation_space(), vec.action_space())?;
