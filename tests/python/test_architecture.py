@@ -128,7 +128,7 @@ def test_no_module_depends_on_itself_through_others():
 #: "Known debts").
 LONG_FUNCTION = 80
 #: How many long functions there may be; only ever lowered.
-LONG_FUNCTIONS_AT_MOST = 35
+LONG_FUNCTIONS_AT_MOST = 26
 
 
 def long_functions(path: pathlib.Path) -> list[tuple[int, str]]:

@@ -2,7 +2,10 @@
 //! [`InnerLearner`] trait, its input ([`Work`]: a job without the choice of learner), what to
 //! return ([`JobOutput`]) and what comes back ([`JobResult`] with its [`Gradient`],
 //! [`IterationStats`] and [`Counts`]). The inner learners ([`crate::inner::PpoInner`],
-//! [`crate::pg::PgInner`]) build on this module; [`crate::job`] puts them together.
+//! [`crate::pg::PgInner`]) build on this module; [`crate::job`] puts them together. The
+//! meta-learners ([`crate::maml`], [`crate::reptile`]) make the jobs and hand them to an
+//! [`Executor`](crate::Executor) (`outer::run_batch`), which calls [`InnerLearner::run`] through
+//! [`Job::run`](crate::job::Job::run); the crate docs trace the whole path.
 
 use crate::params::MetaParams;
 use metarl_core::{Result, Task};

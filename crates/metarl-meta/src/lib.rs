@@ -16,6 +16,28 @@
 //! - [`mql`]: Meta-Q-Learning's pieces: GRU context encoder, propensity model, importance
 //!   weights, effective sample size, proximal term.
 //!
+//! **First-order MAML, from its outer step down to PPO.** One [`MetaLearner::iterate`] of
+//! [`Maml::first_order`], in the order it runs:
+//!
+//! 1. [`maml`]: `Maml::iterate` draws the task batch and the inner seeds
+//!    ([`outer::sample_batch`], [`outer::inner_seed`]) and [`Maml::step`] hands them on;
+//! 2. [`outer`]: `run_batch` makes one [`Job`] per task (theta, task, seed,
+//!    [`JobOutput::GradientAfter`]) and runs them all on the [`Executor`] ([`executor`]);
+//! 3. [`job`]: [`Job::run`] takes the inner learner its [`InnerConfig`] names and calls its
+//!    [`InnerLearner::run`] with a [`Work`] ([`inner_loop`] holds that vocabulary);
+//! 4. [`inner`]: [`PpoInner`]'s `run` loads theta into a fresh PPO learner, runs `budget`
+//!    iterations of [`Ppo::collect`](metarl_algos::ppo::Ppo::collect) and
+//!    [`Ppo::update`](metarl_algos::ppo::Ppo::update), collects one more rollout at the
+//!    adapted parameters phi and returns [`Ppo::gradient`](metarl_algos::ppo::Ppo::gradient)
+//!    there;
+//! 5. [`maml`] again: `gradient_step` averages the tasks' gradients (f64, in slot order),
+//!    takes the Adam step on theta (`outer::OuterAdam`) and gives theta the mean of the
+//!    adapted normalisers.
+//!
+//! Second-order MAML takes the same path with [`pg`] in place of [`inner`]
+//! ([`JobOutput::SecondOrderGradient`]); Reptile ([`reptile`]) too, with
+//! [`JobOutput::Params`] and its own outer step.
+//!
 //! Determinism: task batches come from `derive_seed(seed, [0, iteration])`, the inner loop of
 //! slot `s` is seeded with `derive_seed(seed, [1, iteration, s])`, and outer arithmetic runs
 //! on the caller in slot order.

@@ -14,8 +14,10 @@
 //!
 //! Both orders share everything else: a task batch per iteration from the run seed
 //! (`outer::batch`), one [`Job`](crate::job::Job) per task on the executor
-//! (`outer::run_batch`), the averaged gradient with Adam on theta (`gradient_step`), and the
-//! checkpoint record.
+//! (`outer::run_batch`), the averaged gradient with Adam on theta (`gradient_step`, below),
+//! and the checkpoint record. The inner loop a job runs is [`crate::inner::PpoInner`]'s
+//! (first order: PPO iterations, then PPO's loss gradient at phi) or [`crate::pg::PgInner`]'s
+//! (second order); the crate docs trace one first-order iteration through every module.
 
 use crate::executor::Executor;
 use crate::inner_loop::{Counts, Gradient, JobOutput};

@@ -30,6 +30,16 @@
 //! the inner loop keeps frozen (an update of the statistics would be a non-differentiable
 //! function of the samples).
 //!
+//! **Where the pieces are.** Second-order MAML ([`crate::maml`]) sends this learner jobs
+//! with [`JobOutput::SecondOrderGradient`] through [`crate::job`]; `InnerLearner::run` below
+//! runs one: the inner path (`PgInner::inner_path`: sample, [`inner_step`], repeat), then the
+//! outer gradient (`PgInner::outer_gradient`: a batch at the adapted point, its
+//! [`surrogate_gradient`], [`backprop_through_steps`]). A batch is [`PgInner::sample`]: the
+//! episodes stepped in lockstep (`Lockstep`), then the baseline and the surrogate weights
+//! (`PgInner::surrogate_weights`, with the baseline's ridge regression `fit_ridge`).
+//! [`maml_gradient`] is the same computation on batches sampled beforehand (what the
+//! gradient tests check against finite differences).
+//!
 //! Determinism: batch `k` of a job (`k = K` for the outer batch) uses action noise from
 //! `derive_seed(seed, [0, k])` and resets episode `e` with `derive_seed(seed, [1, k, e])`.
 //! Everything else is arithmetic in a fixed order on the job's thread.
@@ -42,9 +52,10 @@ use metarl_algos::ppo::{Ppo, PpoConfig};
 use metarl_core::stats::RunningStats;
 use metarl_core::validate::{Validate, at_least, in_closed, positive};
 use metarl_core::vec_env::{ActionBatch, Actions};
-use metarl_core::{ActionRef, Env, Error, Result, Space, Task, derive_seed, rng_from};
+use metarl_core::{ActionRef, Env, Error, Result, Rng, Space, Task, derive_seed, rng_from};
 use metarl_nn::{
-    ActionHead, Activation, Categorical, DiagGaussian, Mlp, MlpPolicy, PolicyWorkspace,
+    ActionHead, Activation, Categorical, DiagGaussian, Mlp, MlpPolicy, MlpWorkspace,
+    PolicyWorkspace,
 };
 use serde::{Deserialize, Serialize};
 
@@ -319,125 +330,29 @@ impl PgInner {
         seed: u64,
     ) -> Result<PgBatch> {
         self.validate()?;
-        let n_ep = self.episodes;
-        let mut envs = (0..n_ep)
-            .map(|_| {
-                let mut e = self.env.make()?;
-                e.set_task(task)?;
-                Ok(e)
-            })
-            .collect::<Result<Vec<_>>>()?;
-        let d = envs[0].observation_space().flat_dim();
-        let space = envs[0].action_space().clone();
-        let limit = envs[0]
-            .max_episode_steps()
-            .unwrap_or(self.max_episode_steps);
-        let net = policy.net();
-        let np = net.num_params();
+        let mut run = Lockstep::start(self, policy.net(), task, seed)?;
+        // One stream for the whole batch: each step draws the actions of all active
+        // episodes at once, in episode order.
         let mut rng = rng_from(seed);
-        let mut raw = vec![0.0f32; n_ep * d];
-        for (e, env) in envs.iter_mut().enumerate() {
-            env.reset(
-                Some(derive_seed(seed, &[STREAM_RESET, e as u64])),
-                &mut raw[e * d..(e + 1) * d],
-            )?;
-        }
-        // Per episode: normalised obs, raw obs, actions, rewards.
-        struct Trace {
-            obs: Vec<f32>,
-            raw: Vec<f32>,
-            cont: Vec<f32>,
-            disc: Vec<usize>,
-            rewards: Vec<f64>,
-            success: bool,
-        }
-        let mut traces: Vec<Trace> = (0..n_ep)
-            .map(|_| Trace {
-                obs: Vec::new(),
-                raw: Vec::new(),
-                cont: Vec::new(),
-                disc: Vec::new(),
-                rewards: Vec::new(),
-                success: false,
-            })
-            .collect();
-        let mut active: Vec<usize> = (0..n_ep).collect();
-        let mut ws = net.workspace();
-        let mut x = Vec::new();
-        let mut step_obs = vec![0.0f32; d];
-        for _ in 0..limit {
-            if active.is_empty() {
+        for _ in 0..run.limit {
+            if run.active.is_empty() {
                 break;
             }
-            x.clear();
-            x.resize(active.len() * d, 0.0);
-            for (r, &e) in active.iter().enumerate() {
-                let src = &raw[e * d..(e + 1) * d];
-                self.normalize_into(stats, src, &mut x[r * d..(r + 1) * d]);
-            }
-            let out = net.forward(&theta[..np], &x, &mut ws);
-            if let Some(i) = out.iter().position(|v| !v.is_finite()) {
-                return Err(Error::NonFinite {
-                    quantity: format!("policy output[{i}]"),
-                    step: 0,
-                });
-            }
-            let mut still = Vec::with_capacity(active.len());
-            match (policy.head(), &space) {
-                (ActionHead::Gaussian(g), Space::Box { low, high }) => {
-                    let ad = g.dim();
-                    let mut a = vec![0.0f32; out.len()];
-                    g.sample(out, &theta[np..], &mut rng, &mut a);
-                    for (r, &e) in active.iter().enumerate() {
-                        let ar = &a[r * ad..(r + 1) * ad];
-                        let clipped: Vec<f32> = ar
-                            .iter()
-                            .zip(low.iter().zip(high))
-                            .map(|(&v, (&lo, &hi))| v.max(lo).min(hi))
-                            .collect();
-                        let t = &mut traces[e];
-                        t.obs.extend_from_slice(&x[r * d..(r + 1) * d]);
-                        t.raw.extend_from_slice(&raw[e * d..(e + 1) * d]);
-                        t.cont.extend_from_slice(ar);
-                        let info = envs[e].step(ActionRef::Continuous(&clipped), &mut step_obs)?;
-                        t.rewards.push(info.reward);
-                        t.success |= info.success;
-                        raw[e * d..(e + 1) * d].copy_from_slice(&step_obs);
-                        if !info.done() {
-                            still.push(e);
-                        }
-                    }
-                }
-                (ActionHead::Categorical(c), Space::Discrete { .. }) => {
-                    let mut a = vec![0usize; active.len()];
-                    c.sample(out, &mut rng, &mut a);
-                    for (r, &e) in active.iter().enumerate() {
-                        let t = &mut traces[e];
-                        t.obs.extend_from_slice(&x[r * d..(r + 1) * d]);
-                        t.raw.extend_from_slice(&raw[e * d..(e + 1) * d]);
-                        t.disc.push(a[r]);
-                        let info = envs[e].step(ActionRef::Discrete(a[r]), &mut step_obs)?;
-                        t.rewards.push(info.reward);
-                        t.success |= info.success;
-                        raw[e * d..(e + 1) * d].copy_from_slice(&step_obs);
-                        if !info.done() {
-                            still.push(e);
-                        }
-                    }
-                }
-                _ => {
-                    return Err(Error::Other(
-                        "the pg policy's head does not match the action space".into(),
-                    ));
-                }
-            }
-            active = still;
+            let actions = run.act(self, policy, theta, stats, &mut rng)?;
+            run.advance(&actions)?;
         }
-        // Returns to go, baseline, advantages, weights.
+        let weights = self.surrogate_weights(&run.traces, run.obs_dim)?;
+        Ok(run.into_batch(policy.head(), weights))
+    }
+
+    /// The surrogate weights `-A_t / N` of a batch's episodes (in order): the discounted
+    /// returns to go, rllab's linear feature baseline fitted to them by ridge regression, the
+    /// advantages `R_t - b(s_t, t)`, standardised if [`PgInner::normalize_advantages`].
+    fn surrogate_weights(&self, traces: &[Trace], d: usize) -> Result<Vec<f32>> {
         let mut returns = Vec::new();
         let mut feats = Vec::new();
         let nf = 2 * d + 4;
-        for t in &traces {
+        for t in traces {
             if let Some(i) = t.rewards.iter().position(|r| !r.is_finite()) {
                 return Err(Error::NonFinite {
                     quantity: format!("reward at episode step {i}"),
@@ -469,34 +384,7 @@ impl PgInner {
                 *a = (*a - mean) / (std + 1e-8);
             }
         }
-        let weights: Vec<f32> = adv.iter().map(|a| (-a / n) as f32).collect();
-        let k = n_ep as f64;
-        let stats = IterationStats {
-            mean_return: Some(
-                traces
-                    .iter()
-                    .map(|t| t.rewards.iter().sum::<f64>())
-                    .sum::<f64>()
-                    / k,
-            ),
-            success_rate: Some(traces.iter().filter(|t| t.success).count() as f64 / k),
-            episodes: n_ep,
-        };
-        let obs = traces.iter().flat_map(|t| t.obs.iter().copied()).collect();
-        let actions = match policy.head() {
-            ActionHead::Gaussian(_) => ActionBatch::Continuous(
-                traces.iter().flat_map(|t| t.cont.iter().copied()).collect(),
-            ),
-            ActionHead::Categorical(_) => {
-                ActionBatch::Discrete(traces.iter().flat_map(|t| t.disc.iter().copied()).collect())
-            }
-        };
-        Ok(PgBatch {
-            obs,
-            actions,
-            weights,
-            stats,
-        })
+        Ok(adv.iter().map(|a| (-a / n) as f32).collect())
     }
 
     /// Deterministic evaluation of `theta` (the Gaussian's mean clipped into the box, or the
@@ -538,6 +426,215 @@ impl PgInner {
                 ]),
             })
         })
+    }
+}
+
+/// One episode of a batch as [`PgInner::sample`] records it.
+#[derive(Default)]
+struct Trace {
+    /// Normalised observations, what the policy saw (a row per step).
+    obs: Vec<f32>,
+    /// Raw observations, what the baseline's features read.
+    raw: Vec<f32>,
+    /// Continuous actions as sampled (unclipped: the surrogate's log-likelihood reads these).
+    cont: Vec<f32>,
+    /// Discrete actions.
+    disc: Vec<usize>,
+    rewards: Vec<f64>,
+    success: bool,
+}
+
+/// The actions of one lockstep step, a row per active episode.
+enum StepActions {
+    /// Gaussian samples (`dim` per row) and, per row, the sample clipped into the action box
+    /// (what the environment is given).
+    Continuous {
+        sampled: Vec<f32>,
+        dim: usize,
+        clipped: Vec<Vec<f32>>,
+    },
+    /// Class indices.
+    Discrete(Vec<usize>),
+}
+
+/// The episodes of one batch in progress: one environment per episode, all stepped in
+/// lockstep so that each step is one forward pass of the policy over the episodes still
+/// running ([`Lockstep::act`]), then one environment step each ([`Lockstep::advance`]).
+struct Lockstep {
+    envs: Vec<Box<dyn Env>>,
+    space: Space,
+    obs_dim: usize,
+    /// Steps at most: the environment's own limit, else [`PgInner::max_episode_steps`].
+    limit: usize,
+    /// The current raw observation of every episode (`episodes x obs_dim`).
+    raw: Vec<f32>,
+    traces: Vec<Trace>,
+    /// The episodes still running, in episode order: the rows of the policy's batch.
+    active: Vec<usize>,
+    /// The active episodes' normalised observations (the policy's input).
+    x: Vec<f32>,
+    ws: MlpWorkspace,
+    step_obs: Vec<f32>,
+}
+
+impl Lockstep {
+    /// [`PgInner::episodes`] environments on `task`, episode `e` reset with
+    /// `derive_seed(seed, [STREAM_RESET, e])`.
+    fn start(pg: &PgInner, net: &Mlp, task: &Task, seed: u64) -> Result<Self> {
+        let n_ep = pg.episodes;
+        let mut envs = (0..n_ep)
+            .map(|_| {
+                let mut e = pg.env.make()?;
+                e.set_task(task)?;
+                Ok(e)
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let d = envs[0].observation_space().flat_dim();
+        let space = envs[0].action_space().clone();
+        let limit = envs[0].max_episode_steps().unwrap_or(pg.max_episode_steps);
+        let mut raw = vec![0.0f32; n_ep * d];
+        for (e, env) in envs.iter_mut().enumerate() {
+            env.reset(
+                Some(derive_seed(seed, &[STREAM_RESET, e as u64])),
+                &mut raw[e * d..(e + 1) * d],
+            )?;
+        }
+        Ok(Lockstep {
+            envs,
+            space,
+            obs_dim: d,
+            limit,
+            raw,
+            traces: (0..n_ep).map(|_| Trace::default()).collect(),
+            active: (0..n_ep).collect(),
+            x: Vec::new(),
+            ws: net.workspace(),
+            step_obs: vec![0.0f32; d],
+        })
+    }
+
+    /// The policy's actions for the active episodes: their observations normalised with
+    /// `stats`, one forward pass, then one draw from the head for all rows.
+    fn act(
+        &mut self,
+        pg: &PgInner,
+        policy: &MlpPolicy,
+        theta: &[f32],
+        stats: &RunningStats,
+        rng: &mut Rng,
+    ) -> Result<StepActions> {
+        let d = self.obs_dim;
+        let net = policy.net();
+        let np = net.num_params();
+        self.x.clear();
+        self.x.resize(self.active.len() * d, 0.0);
+        for (r, &e) in self.active.iter().enumerate() {
+            let src = &self.raw[e * d..(e + 1) * d];
+            pg.normalize_into(stats, src, &mut self.x[r * d..(r + 1) * d]);
+        }
+        let out = net.forward(&theta[..np], &self.x, &mut self.ws);
+        if let Some(i) = out.iter().position(|v| !v.is_finite()) {
+            return Err(Error::NonFinite {
+                quantity: format!("policy output[{i}]"),
+                step: 0,
+            });
+        }
+        match (policy.head(), &self.space) {
+            (ActionHead::Gaussian(g), Space::Box { low, high }) => {
+                let ad = g.dim();
+                let mut sampled = vec![0.0f32; out.len()];
+                g.sample(out, &theta[np..], rng, &mut sampled);
+                let clipped = (0..self.active.len())
+                    .map(|r| {
+                        sampled[r * ad..(r + 1) * ad]
+                            .iter()
+                            .zip(low.iter().zip(high))
+                            .map(|(&v, (&lo, &hi))| v.max(lo).min(hi))
+                            .collect()
+                    })
+                    .collect();
+                Ok(StepActions::Continuous {
+                    sampled,
+                    dim: ad,
+                    clipped,
+                })
+            }
+            (ActionHead::Categorical(c), Space::Discrete { .. }) => {
+                let mut a = vec![0usize; self.active.len()];
+                c.sample(out, rng, &mut a);
+                Ok(StepActions::Discrete(a))
+            }
+            _ => Err(Error::Other(
+                "the pg policy's head does not match the action space".into(),
+            )),
+        }
+    }
+
+    /// Steps every active episode with its row of `actions`, records the step in the
+    /// episode's trace, and keeps the episodes that go on.
+    fn advance(&mut self, actions: &StepActions) -> Result<()> {
+        let d = self.obs_dim;
+        let mut still = Vec::with_capacity(self.active.len());
+        for (r, &e) in self.active.iter().enumerate() {
+            let t = &mut self.traces[e];
+            t.obs.extend_from_slice(&self.x[r * d..(r + 1) * d]);
+            t.raw.extend_from_slice(&self.raw[e * d..(e + 1) * d]);
+            let action = match actions {
+                StepActions::Continuous {
+                    sampled,
+                    dim,
+                    clipped,
+                } => {
+                    t.cont.extend_from_slice(&sampled[r * dim..(r + 1) * dim]);
+                    ActionRef::Continuous(&clipped[r])
+                }
+                StepActions::Discrete(a) => {
+                    t.disc.push(a[r]);
+                    ActionRef::Discrete(a[r])
+                }
+            };
+            let info = self.envs[e].step(action, &mut self.step_obs)?;
+            t.rewards.push(info.reward);
+            t.success |= info.success;
+            self.raw[e * d..(e + 1) * d].copy_from_slice(&self.step_obs);
+            if !info.done() {
+                still.push(e);
+            }
+        }
+        self.active = still;
+        Ok(())
+    }
+
+    /// The batch: the episodes concatenated in order, their statistics, and `weights`.
+    fn into_batch(self, head: ActionHead, weights: Vec<f32>) -> PgBatch {
+        let traces = self.traces;
+        let k = traces.len() as f64;
+        let stats = IterationStats {
+            mean_return: Some(
+                traces
+                    .iter()
+                    .map(|t| t.rewards.iter().sum::<f64>())
+                    .sum::<f64>()
+                    / k,
+            ),
+            success_rate: Some(traces.iter().filter(|t| t.success).count() as f64 / k),
+            episodes: traces.len(),
+        };
+        let obs = traces.iter().flat_map(|t| t.obs.iter().copied()).collect();
+        let actions = match head {
+            ActionHead::Gaussian(_) => ActionBatch::Continuous(
+                traces.iter().flat_map(|t| t.cont.iter().copied()).collect(),
+            ),
+            ActionHead::Categorical(_) => {
+                ActionBatch::Discrete(traces.iter().flat_map(|t| t.disc.iter().copied()).collect())
+            }
+        };
+        PgBatch {
+            obs,
+            actions,
+            weights,
+            stats,
+        }
     }
 }
 
@@ -616,43 +713,86 @@ fn solve(mut a: Vec<f64>, mut b: Vec<f64>, n: usize) -> Option<Vec<f64>> {
     Some(x)
 }
 
-impl InnerLearner for PgInner {
-    fn run(&self, job: &Work<'_>) -> Result<JobResult> {
-        let (mut env, policy) = self.start(job.params)?;
-        let stats = &job.params.obs_stats;
-        let alpha = self.lr as f32;
-        let mut ws = policy.workspace();
-        let mut counts = Counts {
-            jobs: 1,
-            ..Counts::default()
-        };
-        let curve_episodes = match job.output {
+/// The evaluations of a fine-tuning curve ([`JobOutput::Curve`]): the deterministic policy on
+/// the job's task before the first inner step and after each, every time with the same seed.
+/// Inert for the other outputs.
+struct Curve {
+    /// Evaluation episodes per point; `None` when the job wants no curve.
+    episodes: Option<usize>,
+    seed: u64,
+    success: Vec<f64>,
+    returns: Vec<f64>,
+}
+
+impl Curve {
+    fn of(job: &Work<'_>) -> Result<Self> {
+        let episodes = match job.output {
             JobOutput::Curve { episodes: 0 } => {
                 return Err(Error::invalid("evaluation episodes", 0, "at least 1"));
             }
             JobOutput::Curve { episodes } => Some(episodes),
             _ => None,
         };
-        let (mut eval_success, mut eval_return) = (Vec::new(), Vec::new());
-        let eval_seed = derive_seed(job.seed, &[STREAM_EVAL]);
-        let mut evaluate = |theta: &[f32], env: &mut Box<dyn Env>| -> Result<()> {
-            if let Some(episodes) = curve_episodes {
-                env.set_task(job.task)?;
-                let s = self.evaluate(&policy, theta, stats, env.as_mut(), episodes, eval_seed)?;
-                eval_success.push(s.success_rate);
-                eval_return.push(s.mean_return);
-            }
-            Ok(())
-        };
+        Ok(Curve {
+            episodes,
+            seed: derive_seed(job.seed, &[STREAM_EVAL]),
+            success: Vec::new(),
+            returns: Vec::new(),
+        })
+    }
+
+    /// Evaluates `theta` as the curve's next point (nothing without a curve).
+    fn record(
+        &mut self,
+        pg: &PgInner,
+        policy: &MlpPolicy,
+        theta: &[f32],
+        stats: &RunningStats,
+        env: &mut dyn Env,
+        task: &Task,
+    ) -> Result<()> {
+        if let Some(episodes) = self.episodes {
+            env.set_task(task)?;
+            let s = pg.evaluate(policy, theta, stats, env, episodes, self.seed)?;
+            self.success.push(s.success_rate);
+            self.returns.push(s.mean_return);
+        }
+        Ok(())
+    }
+}
+
+/// What a job's inner steps leave: the points `θ_0 .. θ_K` (θ_0 theta's policy, `θ_K` the
+/// adapted one) and the batch each step `k` sampled at `θ_k`, which second-order MAML
+/// differentiates through.
+struct InnerPath {
+    thetas: Vec<Vec<f32>>,
+    batches: Vec<PgBatch>,
+    iterations: Vec<IterationStats>,
+}
+
+impl PgInner {
+    /// The job's [`Work::budget`] inner steps from theta: step `k` samples batch `k` at `θ_k`
+    /// ([`batch_seed`]`(seed, k)`) and steps to `θ_{k+1} = θ_k - α ∇L_k(θ_k)`.
+    fn inner_path(
+        &self,
+        job: &Work<'_>,
+        policy: &MlpPolicy,
+        ws: &mut PolicyWorkspace,
+        counts: &mut Counts,
+        curve: &mut Curve,
+        env: &mut dyn Env,
+    ) -> Result<InnerPath> {
+        let stats = &job.params.obs_stats;
+        let alpha = self.lr as f32;
         let mut thetas = vec![job.params.policy.clone()];
         let mut batches = Vec::with_capacity(job.budget);
         let mut iterations = Vec::with_capacity(job.budget);
-        evaluate(&thetas[0], &mut env)?;
+        curve.record(self, policy, &thetas[0], stats, env, job.task)?;
         for k in 0..job.budget {
             let theta = &thetas[k];
-            let b = self.sample(&policy, theta, stats, job.task, batch_seed(job.seed, k))?;
+            let b = self.sample(policy, theta, stats, job.task, batch_seed(job.seed, k))?;
             counts.env_steps += b.len() as u64;
-            let next = inner_step(&policy, theta, &b, alpha, &mut ws);
+            let next = inner_step(policy, theta, &b, alpha, ws);
             if !metarl_nn::params::all_finite(&next) {
                 return Err(Error::NonFinite {
                     quantity: format!("policy parameters after inner step {k}"),
@@ -662,56 +802,102 @@ impl InnerLearner for PgInner {
             counts.inner_gradient_steps += 1;
             iterations.push(b.stats.clone());
             batches.push(b);
-            evaluate(&next, &mut env)?;
+            curve.record(self, policy, &next, stats, env, job.task)?;
             thetas.push(next);
         }
+        Ok(InnerPath {
+            thetas,
+            batches,
+            iterations,
+        })
+    }
+
+    /// MAML's outer gradient of a job: the surrogate's gradient on a fresh batch sampled at
+    /// the adapted point `adapted` ([`batch_seed`]`(seed, K)`), taken there for first-order
+    /// MAML and carried back through the inner steps `points` / `batches` (`θ_0 .. θ_{K-1}`
+    /// and theirs) for second-order MAML. Returns the gradient and the outer batch's
+    /// statistics.
+    #[allow(clippy::too_many_arguments)]
+    fn outer_gradient(
+        &self,
+        job: &Work<'_>,
+        policy: &MlpPolicy,
+        adapted: &[f32],
+        points: &[Vec<f32>],
+        batches: &[PgBatch],
+        ws: &mut PolicyWorkspace,
+        counts: &mut Counts,
+    ) -> Result<(Gradient, IterationStats)> {
+        let stats = &job.params.obs_stats;
+        let outer_seed = batch_seed(job.seed, job.budget);
+        let outer = self.sample(policy, adapted, stats, job.task, outer_seed)?;
+        counts.env_steps += outer.len() as u64;
+        counts.gradient_evaluations += 1;
+        let (_, g) = surrogate_gradient(policy, adapted, &outer, ws);
+        let g = if job.output == JobOutput::SecondOrderGradient {
+            let points: Vec<&[f32]> = points.iter().map(|t| t.as_slice()).collect();
+            let refs: Vec<&PgBatch> = batches.iter().collect();
+            counts.hessian_vector_products += refs.len() as u64;
+            backprop_through_steps(policy, &points, &refs, self.lr as f32, g, ws)
+        } else {
+            g
+        };
+        if !metarl_nn::params::all_finite(&g) {
+            return Err(Error::NonFinite {
+                quantity: "MAML outer gradient".into(),
+                step: counts.env_steps,
+            });
+        }
+        let gradient = Gradient {
+            policy: g,
+            value: vec![0.0; job.params.value.len()],
+        };
+        Ok((gradient, outer.stats))
+    }
+}
+
+impl InnerLearner for PgInner {
+    fn run(&self, job: &Work<'_>) -> Result<JobResult> {
+        let (mut env, policy) = self.start(job.params)?;
+        let mut ws = policy.workspace();
+        let mut counts = Counts {
+            jobs: 1,
+            ..Counts::default()
+        };
+        let mut curve = Curve::of(job)?;
+        let path = self.inner_path(job, &policy, &mut ws, &mut counts, &mut curve, env.as_mut())?;
+        let InnerPath {
+            mut thetas,
+            batches,
+            iterations,
+        } = path;
         let adapted = thetas.pop().unwrap_or_else(|| job.params.policy.clone());
-        let mut after = None;
-        let gradient = match job.output {
+        let (gradient, after) = match job.output {
             JobOutput::GradientAfter | JobOutput::SecondOrderGradient => {
-                let outer = self.sample(
+                let (g, after) = self.outer_gradient(
+                    job,
                     &policy,
                     &adapted,
-                    stats,
-                    job.task,
-                    batch_seed(job.seed, job.budget),
+                    &thetas,
+                    &batches,
+                    &mut ws,
+                    &mut counts,
                 )?;
-                counts.env_steps += outer.len() as u64;
-                counts.gradient_evaluations += 1;
-                let (_, g) = surrogate_gradient(&policy, &adapted, &outer, &mut ws);
-                after = Some(outer.stats.clone());
-                let g = if job.output == JobOutput::SecondOrderGradient {
-                    let points: Vec<&[f32]> = thetas.iter().map(|t| t.as_slice()).collect();
-                    let refs: Vec<&PgBatch> = batches.iter().collect();
-                    counts.hessian_vector_products += refs.len() as u64;
-                    backprop_through_steps(&policy, &points, &refs, alpha, g, &mut ws)
-                } else {
-                    g
-                };
-                if !metarl_nn::params::all_finite(&g) {
-                    return Err(Error::NonFinite {
-                        quantity: "MAML outer gradient".into(),
-                        step: counts.env_steps,
-                    });
-                }
-                Some(Gradient {
-                    policy: g,
-                    value: vec![0.0; job.params.value.len()],
-                })
+                (Some(g), Some(after))
             }
-            _ => None,
+            _ => (None, None),
         };
         Ok(JobResult {
             params: MetaParams {
                 policy: adapted,
                 value: job.params.value.clone(),
-                obs_stats: stats.clone(),
+                obs_stats: job.params.obs_stats.clone(),
             },
             gradient,
             iterations,
             after,
-            eval_success,
-            eval_return,
+            eval_success: curve.success,
+            eval_return: curve.returns,
             counts,
         })
     }

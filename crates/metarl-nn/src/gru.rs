@@ -379,13 +379,11 @@ impl Gru {
     ) {
         self.check_params(params.len(), "params");
         self.check_params(grad_params.len(), "grad_params");
-        let (i, h) = (self.input, self.hidden);
-        let (steps, batch) = (ws.steps, ws.batch);
-        let (g3, bh_len) = (3 * h, batch * h);
+        let bh_len = ws.batch * self.hidden;
         if let Some(g) = grad_outputs {
             assert_eq!(
                 g.len(),
-                steps * bh_len,
+                ws.steps * bh_len,
                 "grad_outputs must be steps x batch x hidden"
             );
         }
@@ -398,7 +396,34 @@ impl Gru {
         let (gw_hh, rest) = rest.split_at_mut(bi - wh);
         let (gb_ih, gb_hh) = rest.split_at_mut(bh - bi);
         debug_assert_eq!(gb_hh.len(), end - bh);
+        self.backward_through_time(w_hh, ws, grad_outputs, grad_final, gw_hh, gb_hh);
+        if let Some(g0) = grad_h0 {
+            assert_eq!(g0.len(), bh_len, "grad_h0 must be batch x hidden");
+            for (a, &d) in g0.iter_mut().zip(ws.dh[..bh_len].iter()) {
+                *a += d;
+            }
+        }
+        self.backward_inputs(w_ih, ws, gw_ih, gb_ih, grad_inputs);
+    }
 
+    /// The recurrent half of [`Gru::backward`]: walks the steps last to first carrying
+    /// `dL/dh` in `ws.dh`, adds the hidden-side gradients (`dW_hh`, `db_hh`) as it goes, and
+    /// leaves each step's input-projection gradient in `ws.gi` (over the projections, which
+    /// backward no longer needs) and `dL/dh_0` in `ws.dh`. The input side is one product over
+    /// all steps afterwards ([`Gru::backward_inputs`]): it is not part of the recurrence.
+    #[inline]
+    fn backward_through_time(
+        &self,
+        w_hh: &[f32],
+        ws: &mut GruWorkspace,
+        grad_outputs: Option<&[f32]>,
+        grad_final: Option<&[f32]>,
+        gw_hh: &mut [f32],
+        gb_hh: &mut [f32],
+    ) {
+        let h = self.hidden;
+        let (steps, batch) = (ws.steps, ws.batch);
+        let (g3, bh_len) = (3 * h, batch * h);
         let dh = &mut ws.dh[..bh_len];
         match grad_final {
             Some(g) => dh.copy_from_slice(g),
@@ -418,36 +443,28 @@ impl Gru {
             let dgh = &mut ws.gh[..batch * g3];
             let planes = &mut ws.pre[..4 * bh_len];
             gate_grad(gates, hn, h_prev, dh, planes);
-            // Back into the rows (`batch x [r, z, n]`) the products below read.
-            let (a_r, rest) = planes.split_at(bh_len);
-            let (a_z, rest) = rest.split_at(bh_len);
-            let (a_n, a_nr) = rest.split_at(bh_len);
-            for (b, (dgi_b, dgh_b)) in dgi
-                .chunks_exact_mut(g3)
-                .zip(dgh.chunks_exact_mut(g3))
-                .enumerate()
-            {
-                let lanes = b * h..(b + 1) * h;
-                dgi_b[..h].copy_from_slice(&a_r[lanes.clone()]);
-                dgi_b[h..2 * h].copy_from_slice(&a_z[lanes.clone()]);
-                dgi_b[2 * h..].copy_from_slice(&a_n[lanes.clone()]);
-                dgh_b[..h].copy_from_slice(&a_r[lanes.clone()]);
-                dgh_b[h..2 * h].copy_from_slice(&a_z[lanes.clone()]);
-                dgh_b[2 * h..].copy_from_slice(&a_nr[lanes]);
-            }
+            planes_to_rows(h, planes, dgi, dgh);
             // dW_hh += dGhᵀ h_prev; db_hh += colsum(dGh); dh_prev += dGh W_hh
             gemm(g3, batch, h, 1.0, dgh, Op::T, h_prev, Op::N, 1.0, gw_hh);
             add_column_sums(gb_hh, dgh);
             gemm(batch, g3, h, 1.0, dgh, Op::N, w_hh, Op::N, 1.0, dh);
         }
-        if let Some(g0) = grad_h0 {
-            assert_eq!(g0.len(), bh_len, "grad_h0 must be batch x hidden");
-            for (a, &d) in g0.iter_mut().zip(dh.iter()) {
-                *a += d;
-            }
-        }
-        // Input-side gradients of all steps at once.
-        let tb = steps * batch;
+    }
+
+    /// The input side of [`Gru::backward`], all steps at once from the input-projection
+    /// gradients that [`Gru::backward_through_time`] left in `ws.gi`: `dW_ih`, `db_ih` and, if
+    /// asked for, `dL/dinputs` (`steps x batch x input`, added into `grad_inputs`).
+    #[inline]
+    fn backward_inputs(
+        &self,
+        w_ih: &[f32],
+        ws: &GruWorkspace,
+        gw_ih: &mut [f32],
+        gb_ih: &mut [f32],
+        grad_inputs: Option<&mut [f32]>,
+    ) {
+        let (i, g3) = (self.input, 3 * self.hidden);
+        let tb = ws.steps * ws.batch;
         let dgi = &ws.gi[..tb * g3];
         let x = &ws.x[..tb * i];
         gemm(g3, tb, i, 1.0, dgi, Op::T, x, Op::N, 1.0, gw_ih);
@@ -460,6 +477,33 @@ impl Gru {
             );
             gemm(tb, g3, i, 1.0, dgi, Op::N, w_ih, Op::N, 1.0, gx);
         }
+    }
+}
+
+/// Copies one step's gate-gradient planes (`da_r`, `da_z`, `da_n`, `da_n ⊙ r`, each `batch x
+/// H`, as [`gate_grad`] writes them) back into the rows (`batch x 3H`) that the products of
+/// [`Gru::backward_through_time`] read: `dgi` gets `[da_r, da_z, da_n]` (the input
+/// projections' gradients), `dgh` gets `[da_r, da_z, da_n ⊙ r]` (the hidden projections',
+/// where the reset gate multiplies `W_hn h + b_hn`).
+#[inline]
+fn planes_to_rows(h: usize, planes: &[f32], dgi: &mut [f32], dgh: &mut [f32]) {
+    let bh_len = planes.len() / 4;
+    let g3 = 3 * h;
+    let (a_r, rest) = planes.split_at(bh_len);
+    let (a_z, rest) = rest.split_at(bh_len);
+    let (a_n, a_nr) = rest.split_at(bh_len);
+    for (b, (dgi_b, dgh_b)) in dgi
+        .chunks_exact_mut(g3)
+        .zip(dgh.chunks_exact_mut(g3))
+        .enumerate()
+    {
+        let lanes = b * h..(b + 1) * h;
+        dgi_b[..h].copy_from_slice(&a_r[lanes.clone()]);
+        dgi_b[h..2 * h].copy_from_slice(&a_z[lanes.clone()]);
+        dgi_b[2 * h..].copy_from_slice(&a_n[lanes.clone()]);
+        dgh_b[..h].copy_from_slice(&a_r[lanes.clone()]);
+        dgh_b[h..2 * h].copy_from_slice(&a_z[lanes.clone()]);
+        dgh_b[2 * h..].copy_from_slice(&a_nr[lanes]);
     }
 }
 

@@ -386,29 +386,18 @@ impl Mlp {
         mut grad_params: Option<&mut [f32]>,
         r_grad_params: &mut [f32],
     ) {
-        self.check_params(params.len(), "params");
-        self.check_params(v.len(), "direction");
-        self.check_params(r_grad_params.len(), "r_grad_params");
-        if let Some(g) = grad_params.as_deref() {
-            self.check_params(g.len(), "grad_params");
-        }
+        self.check_r_backward(
+            params.len(),
+            v.len(),
+            ws.batch,
+            rws,
+            grad_output.len(),
+            r_grad_output.len(),
+            grad_params.as_deref().map(<[f32]>::len),
+            r_grad_params.len(),
+        );
         let batch = ws.batch;
         let out_len = batch * self.output_dim();
-        assert_eq!(
-            grad_output.len(),
-            out_len,
-            "grad_output has the wrong length"
-        );
-        assert_eq!(
-            r_grad_output.len(),
-            out_len,
-            "r_grad_output has the wrong length"
-        );
-        assert!(
-            rws.r_acts.len() == self.widths.len() && rws.r_acts[self.layers.len()].len() >= out_len,
-            "Mlp {:?}: r_backward needs r_forward first",
-            self.widths
-        );
         let MlpRWorkspace {
             r_acts,
             grad_a,
@@ -417,6 +406,8 @@ impl Mlp {
             r_grad_b,
         } = rws;
         let acts = &ws.acts;
+        // `cur` / `rcur` hold dL/dy and R{dL/dy} of layer l's output, turned into dz and
+        // R{dz} in place; `next` / `rnext` receive the same for its input (layer l - 1).
         let (mut cur, mut next) = (grad_a, grad_b);
         let (mut rcur, mut rnext) = (r_grad_a, r_grad_b);
         cur[..out_len].copy_from_slice(grad_output);
@@ -425,96 +416,56 @@ impl Mlp {
             let layer = self.layers[l];
             let len_out = batch * layer.output;
             let len_in = batch * layer.input;
-            let act = self.activation(l);
             let y = &acts[l + 1][..len_out];
             let ry = &r_acts[l + 1][..len_out];
             let (dz, rdz) = (&mut cur[..len_out], &mut rcur[..len_out]);
-            // R{dz} first: it needs dy before dy becomes dz in place.
-            act.backward_inplace(rdz, y);
-            if act == Activation::Tanh {
-                for ((r, &d), (&yi, &ryi)) in rdz.iter_mut().zip(dz.iter()).zip(y.iter().zip(ry)) {
-                    *r -= 2.0 * yi * ryi * d;
-                }
-            }
-            act.backward_inplace(dz, y);
+            r_activation_backward(self.activation(l), y, ry, dz, rdz);
             let range = self.layer_range(l);
             let (p, vl) = (&params[range.clone()], &v[range.clone()]);
             let x = &acts[l][..len_in];
             if let Some(gp) = grad_params.as_deref_mut() {
                 layer.backward_beta(p, x, dz, batch, &mut gp[range.clone()], None, 0.0);
             }
-            let rgp = &mut r_grad_params[range];
-            // xᵀ R{dz} into R{dW}, sum R{dz} into R{db}, and (below) R{dz} W into R{dx}.
-            let (rgw, rgb) = layer.weight_bias_mut(rgp);
-            gemm_rows(
-                layer.input,
-                batch,
-                layer.output,
-                x,
-                1,
-                layer.input,
-                rdz,
-                Beta::One,
-                rgw,
-            );
-            add_column_sums(rgb, rdz);
+            // The network input does not depend on the parameters: no R{x} term at layer 0,
+            // and no gradient to pass further down.
+            let rx = (l > 0).then(|| &r_acts[l][..len_in]);
+            r_param_grads(layer, batch, x, rx, dz, rdz, &mut r_grad_params[range]);
             if l > 0 {
-                let rx = &r_acts[l][..len_in];
-                // R{x}ᵀ dz into R{dW}.
-                gemm_rows(
-                    layer.input,
-                    batch,
-                    layer.output,
-                    rx,
-                    1,
-                    layer.input,
-                    dz,
-                    Beta::One,
-                    rgw,
-                );
-                let (w, vw) = (layer.weight(p), layer.weight(vl));
                 let (dx, rdx) = (&mut next[..len_in], &mut rnext[..len_in]);
-                // dx = dz W; R{dx} = R{dz} W + dz V_W (W stored transposed: Op::T).
-                gemm(
-                    batch,
-                    layer.output,
-                    layer.input,
-                    1.0,
-                    dz,
-                    Op::N,
-                    w,
-                    Op::T,
-                    0.0,
-                    dx,
-                );
-                gemm(
-                    batch,
-                    layer.output,
-                    layer.input,
-                    1.0,
-                    rdz,
-                    Op::N,
-                    w,
-                    Op::T,
-                    0.0,
-                    rdx,
-                );
-                gemm(
-                    batch,
-                    layer.output,
-                    layer.input,
-                    1.0,
-                    dz,
-                    Op::N,
-                    vw,
-                    Op::T,
-                    1.0,
-                    rdx,
-                );
+                r_input_grads(layer, batch, p, vl, dz, rdz, dx, rdx);
                 std::mem::swap(&mut cur, &mut next);
                 std::mem::swap(&mut rcur, &mut rnext);
             }
         }
+    }
+
+    /// The length checks of [`Mlp::r_backward`] (a wrong length is a caller's bug).
+    #[allow(clippy::too_many_arguments)]
+    fn check_r_backward(
+        &self,
+        params: usize,
+        v: usize,
+        batch: usize,
+        rws: &MlpRWorkspace,
+        grad_output: usize,
+        r_grad_output: usize,
+        grad_params: Option<usize>,
+        r_grad_params: usize,
+    ) {
+        self.check_params(params, "params");
+        self.check_params(v, "direction");
+        self.check_params(r_grad_params, "r_grad_params");
+        if let Some(g) = grad_params {
+            self.check_params(g, "grad_params");
+        }
+        let out_len = batch * self.output_dim();
+        assert_eq!(grad_output, out_len, "grad_output has the wrong length");
+        assert_eq!(r_grad_output, out_len, "r_grad_output has the wrong length");
+        assert!(
+            rws.r_acts.len() == self.widths.len() && rws.r_acts[self.layers.len()].len() >= out_len,
+            "Mlp {:?}: r_backward needs r_forward first",
+            self.widths
+        );
     }
 
     fn reserve_r(&self, rws: &mut MlpRWorkspace, batch: usize) {
@@ -604,4 +555,116 @@ impl Mlp {
             }
         }
     }
+}
+
+/// [`Mlp::r_backward`]'s activation step of one layer: turns `dz = dL/dy` and `rdz = R{dL/dy}`
+/// into `dL/dz = act'(z) dy` and `R{dL/dz} = act'(z) R{dy} + act''(z) R{z} dy` in place,
+/// with `y = act(z)` and `ry = R{y}` (tanh: `act''(z) R{z} = -2 y R{y}`; ReLU and identity:
+/// 0). `R{dz}` comes first because it reads `dy` before `dy` becomes `dz`.
+#[inline]
+fn r_activation_backward(act: Activation, y: &[f32], ry: &[f32], dz: &mut [f32], rdz: &mut [f32]) {
+    act.backward_inplace(rdz, y);
+    if act == Activation::Tanh {
+        for ((r, &d), (&yi, &ryi)) in rdz.iter_mut().zip(dz.iter()).zip(y.iter().zip(ry)) {
+            *r -= 2.0 * yi * ryi * d;
+        }
+    }
+    act.backward_inplace(dz, y);
+}
+
+/// [`Mlp::r_backward`]'s parameter step of one layer: adds `R{dW} = xᵀ R{dz} + R{x}ᵀ dz` and
+/// `R{db} = sum R{dz}` into the layer's block `rgp` of `R{dL/dparams}` (`rx = R{x}` is `None`
+/// at the first layer, whose input is data). The two products accumulate in this order.
+#[inline]
+fn r_param_grads(
+    layer: Linear,
+    batch: usize,
+    x: &[f32],
+    rx: Option<&[f32]>,
+    dz: &[f32],
+    rdz: &[f32],
+    rgp: &mut [f32],
+) {
+    let (rgw, rgb) = layer.weight_bias_mut(rgp);
+    // R{dW} is stored input x output, like the weight: xᵀ R{dz}.
+    gemm_rows(
+        layer.input,
+        batch,
+        layer.output,
+        x,
+        1,
+        layer.input,
+        rdz,
+        Beta::One,
+        rgw,
+    );
+    add_column_sums(rgb, rdz);
+    if let Some(rx) = rx {
+        // + R{x}ᵀ dz.
+        gemm_rows(
+            layer.input,
+            batch,
+            layer.output,
+            rx,
+            1,
+            layer.input,
+            dz,
+            Beta::One,
+            rgw,
+        );
+    }
+}
+
+/// [`Mlp::r_backward`]'s input step of one layer: `dx = dz W` and `R{dx} = R{dz} W + dz V_W`
+/// (`p` the layer's parameters, `vl` its block of the direction; W stored transposed, hence
+/// `Op::T`), overwriting `dx` and `rdx`.
+#[allow(clippy::too_many_arguments)]
+#[inline]
+fn r_input_grads(
+    layer: Linear,
+    batch: usize,
+    p: &[f32],
+    vl: &[f32],
+    dz: &[f32],
+    rdz: &[f32],
+    dx: &mut [f32],
+    rdx: &mut [f32],
+) {
+    let (w, vw) = (layer.weight(p), layer.weight(vl));
+    gemm(
+        batch,
+        layer.output,
+        layer.input,
+        1.0,
+        dz,
+        Op::N,
+        w,
+        Op::T,
+        0.0,
+        dx,
+    );
+    gemm(
+        batch,
+        layer.output,
+        layer.input,
+        1.0,
+        rdz,
+        Op::N,
+        w,
+        Op::T,
+        0.0,
+        rdx,
+    );
+    gemm(
+        batch,
+        layer.output,
+        layer.input,
+        1.0,
+        dz,
+        Op::N,
+        vw,
+        Op::T,
+        1.0,
+        rdx,
+    );
 }

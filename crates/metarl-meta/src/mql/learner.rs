@@ -236,6 +236,27 @@ impl MqlNets {
         &self.agent
     }
 
+    /// Replaces the agent by the one saved under `{prefix}.agent`, which must have the
+    /// input and action widths of this one (the learner's config).
+    fn load_agent(&mut self, ck: &Checkpoint, prefix: &str) -> Result<()> {
+        let agent = Td3Agent::load(ck, &format!("{prefix}.agent"))?;
+        let (ours, theirs) = (&self.agent, &agent);
+        if theirs.feat_dim() != ours.feat_dim() || theirs.act_dim() != ours.act_dim() {
+            return Err(corrupt(
+                ck,
+                format!(
+                    "MQL agent `{prefix}` has {} inputs and {} actions, its config {} and {}",
+                    theirs.feat_dim(),
+                    theirs.act_dim(),
+                    ours.feat_dim(),
+                    ours.act_dim()
+                ),
+            ));
+        }
+        self.agent = agent;
+        Ok(())
+    }
+
     /// All parameters as one vector: actor, critics, then the actor's and critics' encoders.
     pub fn flat_params(&self) -> Vec<f32> {
         let mut v = self.agent.actor_params().to_vec();
@@ -296,7 +317,6 @@ impl MqlNets {
         rng: &mut Rng,
         step: u64,
     ) -> Result<UpdateStats> {
-        let (d, c) = (self.shape.obs_dim, self.shape.context);
         let proximal = prox.map(|(a, coef)| Proximal {
             coef,
             actor: &a.actor,
@@ -320,20 +340,11 @@ impl MqlNets {
             };
             return self.agent.update(&batch, &opts, rng);
         };
-        let [fc, fa, fnc, fna] = &mut self.feats;
-        let ctx = e.net.forward(&e.critic, &b.history, &mut e.ws_c);
-        ContextEncoder::concat(&b.obs, d, ctx, c, fc);
         // The actor's context of the states is read only by the delayed actor step (a GRU
         // pass of the batch's histories saved on every other update).
         let actor_due = self.agent.actor_update_due();
-        if actor_due {
-            let ctx = e.net.forward(&e.actor, &b.history, &mut e.ws_a);
-            ContextEncoder::concat(&b.obs, d, ctx, c, fa);
-        }
-        let ctx = e.net.forward(&e.critic_t, &b.next_history, &mut e.ws_t);
-        ContextEncoder::concat(&b.next_obs, d, ctx, c, fnc);
-        let ctx = e.net.forward(&e.actor_t, &b.next_history, &mut e.ws_t);
-        ContextEncoder::concat(&b.next_obs, d, ctx, c, fna);
+        e.features(b, self.shape, actor_due, &mut self.feats);
+        let [fc, fa, fnc, fna] = &self.feats;
         let batch = Td3Batch {
             obs: fc,
             actions: &b.actions,
@@ -345,25 +356,15 @@ impl MqlNets {
         };
         let st = self.agent.update(&batch, &opts, rng)?;
         debug_assert_eq!(st.actor.is_some(), actor_due);
-        // The critics' TD loss trains the critics' encoder.
-        ContextEncoder::split_input_grad(self.agent.critic_feature_grad(), d, c, &mut e.gctx);
-        e.grad.clear();
-        e.grad.resize(e.net.num_params(), 0.0);
-        e.net.backward(&e.critic, &mut e.ws_c, &e.gctx, &mut e.grad);
-        if let Some((a, coef)) = prox {
-            params::add_proximal(&e.critic, &a.enc_critic, coef, &mut e.grad);
-        }
-        check(&e.grad, "critic context gradient", step)?;
-        e.adam_critic.step(&mut e.critic, &e.grad);
+        // The critics' TD loss trains the critics' encoder, the actor loss (when the actor
+        // stepped) the actor's; the targets follow the actor's delayed schedule, as TD3's.
+        let critic_anchor = prox.map(|(a, coef)| (a.enc_critic.as_slice(), coef));
+        let critic_grad = self.agent.critic_feature_grad();
+        e.step(Side::Critic, critic_grad, self.shape, critic_anchor, step)?;
         if st.actor.is_some() {
-            ContextEncoder::split_input_grad(self.agent.actor_feature_grad(), d, c, &mut e.gctx);
-            e.grad.fill(0.0);
-            e.net.backward(&e.actor, &mut e.ws_a, &e.gctx, &mut e.grad);
-            if let Some((a, coef)) = prox {
-                params::add_proximal(&e.actor, &a.enc_actor, coef, &mut e.grad);
-            }
-            check(&e.grad, "actor context gradient", step)?;
-            e.adam_actor.step(&mut e.actor, &e.grad);
+            let actor_anchor = prox.map(|(a, coef)| (a.enc_actor.as_slice(), coef));
+            let actor_grad = self.agent.actor_feature_grad();
+            e.step(Side::Actor, actor_grad, self.shape, actor_anchor, step)?;
             params::lerp(&mut e.actor_t, &e.actor, self.tau);
             params::lerp(&mut e.critic_t, &e.critic, self.tau);
         }
@@ -371,6 +372,141 @@ impl MqlNets {
         check(&e.critic, "critic context parameters", step)?;
         Ok(st)
     }
+}
+
+impl Encoders {
+    /// The two encoders of a learner with context: random initialisations from the
+    /// learner's seed streams, targets equal to them, Adam with TD3's learning rate.
+    fn new(config: &MqlConfig, shape: ContextShape, seed: u64) -> Result<Self> {
+        let net = ContextEncoder::new(shape)?;
+        let actor = net.init(&mut rng_from(derive_seed(
+            seed,
+            &[stream::NETWORKS, stream::ENCODER_ACTOR],
+        )));
+        let critic = net.init(&mut rng_from(derive_seed(
+            seed,
+            &[stream::NETWORKS, stream::ENCODER_CRITIC],
+        )));
+        let adam = AdamConfig {
+            lr: config.td3.learning_rate as f32,
+            eps: config.td3.adam_eps as f32,
+            ..AdamConfig::default()
+        };
+        Ok(Encoders {
+            adam_actor: Adam::new(actor.len(), adam),
+            adam_critic: Adam::new(critic.len(), adam),
+            actor_t: actor.clone(),
+            critic_t: critic.clone(),
+            actor,
+            critic,
+            net,
+            ws_a: ContextWorkspace::default(),
+            ws_c: ContextWorkspace::default(),
+            ws_t: ContextWorkspace::default(),
+            grad: Vec::new(),
+            gctx: Vec::new(),
+        })
+    }
+
+    /// Stores both encoders, their targets and Adam states under `{prefix}.enc.*`.
+    fn save(&self, ck: &mut Checkpoint, prefix: &str) -> Result<()> {
+        ck.insert_vector(&format!("{prefix}.enc.actor"), &self.actor)?;
+        ck.insert_vector(&format!("{prefix}.enc.critic"), &self.critic)?;
+        ck.insert_vector(&format!("{prefix}.enc.actor_target"), &self.actor_t)?;
+        ck.insert_vector(&format!("{prefix}.enc.critic_target"), &self.critic_t)?;
+        ck.insert_adam(&format!("{prefix}.enc.actor_adam"), &self.adam_actor)?;
+        ck.insert_adam(&format!("{prefix}.enc.critic_adam"), &self.adam_critic)
+    }
+
+    /// Reads back what [`Encoders::save`] stored (into encoders of the same shape).
+    fn restore(&mut self, ck: &Checkpoint, prefix: &str) -> Result<()> {
+        ck.read_vector(&format!("{prefix}.enc.actor"), &mut self.actor)?;
+        ck.read_vector(&format!("{prefix}.enc.critic"), &mut self.critic)?;
+        ck.read_vector(&format!("{prefix}.enc.actor_target"), &mut self.actor_t)?;
+        ck.read_vector(&format!("{prefix}.enc.critic_target"), &mut self.critic_t)?;
+        ck.restore_adam(&format!("{prefix}.enc.actor_adam"), &mut self.adam_actor)?;
+        ck.restore_adam(&format!("{prefix}.enc.critic_adam"), &mut self.adam_critic)
+    }
+
+    /// The inputs of a TD3 update with context, `[obs, context]` rows into `feats`: the
+    /// critics' of the states (online critic encoder), the actor's of the states (online
+    /// actor encoder; only when the actor steps this update), and the target critics' and
+    /// target actor's of the next states (target encoders).
+    fn features(
+        &mut self,
+        b: &MqlBatch,
+        shape: ContextShape,
+        actor_due: bool,
+        feats: &mut [Vec<f32>; 4],
+    ) {
+        let (d, c) = (shape.obs_dim, shape.context);
+        let [fc, fa, fnc, fna] = feats;
+        let ctx = self.net.forward(&self.critic, &b.history, &mut self.ws_c);
+        ContextEncoder::concat(&b.obs, d, ctx, c, fc);
+        if actor_due {
+            let ctx = self.net.forward(&self.actor, &b.history, &mut self.ws_a);
+            ContextEncoder::concat(&b.obs, d, ctx, c, fa);
+        }
+        let ctx = self
+            .net
+            .forward(&self.critic_t, &b.next_history, &mut self.ws_t);
+        ContextEncoder::concat(&b.next_obs, d, ctx, c, fnc);
+        let ctx = self
+            .net
+            .forward(&self.actor_t, &b.next_history, &mut self.ws_t);
+        ContextEncoder::concat(&b.next_obs, d, ctx, c, fna);
+    }
+
+    /// One Adam step of one encoder (`side`) from its network's gradient w.r.t. the input
+    /// features (`feature_grad`: the critics' TD loss for the critics' encoder, the actor
+    /// loss for the actor's), whose context columns it back-propagates through that
+    /// encoder's GRU pass in [`Encoders::features`]; with the proximal term to `anchor` if
+    /// given.
+    fn step(
+        &mut self,
+        side: Side,
+        feature_grad: &[f32],
+        shape: ContextShape,
+        anchor: Option<(&[f32], f64)>,
+        step: u64,
+    ) -> Result<()> {
+        let (theta, ws, adam, what) = match side {
+            Side::Critic => (
+                &mut self.critic,
+                &mut self.ws_c,
+                &mut self.adam_critic,
+                "critic context gradient",
+            ),
+            Side::Actor => (
+                &mut self.actor,
+                &mut self.ws_a,
+                &mut self.adam_actor,
+                "actor context gradient",
+            ),
+        };
+        ContextEncoder::split_input_grad(
+            feature_grad,
+            shape.obs_dim,
+            shape.context,
+            &mut self.gctx,
+        );
+        self.grad.clear();
+        self.grad.resize(self.net.num_params(), 0.0);
+        self.net.backward(theta, ws, &self.gctx, &mut self.grad);
+        if let Some((a, coef)) = anchor {
+            params::add_proximal(theta, a, coef, &mut self.grad);
+        }
+        check(&self.grad, what, step)?;
+        adam.step(theta, &self.grad);
+        Ok(())
+    }
+}
+
+/// Which of the two context encoders.
+#[derive(Clone, Copy, Debug)]
+enum Side {
+    Actor,
+    Critic,
 }
 
 fn check(xs: &[f32], what: &str, step: u64) -> Result<()> {
@@ -392,6 +528,32 @@ struct Episode {
     pos: u32,
     ret: f64,
     count: u64,
+}
+
+impl Episode {
+    /// An episode not yet begun: the first step resets the environment.
+    fn idle(shape: ContextShape) -> Self {
+        Episode {
+            active: false,
+            obs: vec![0.0; shape.obs_dim],
+            history: History::new(shape),
+            pos: 0,
+            ret: 0.0,
+            count: 0,
+        }
+    }
+}
+
+/// The bounds of a box of actions (MQL is TD3-based: nothing else will do).
+fn action_box(action_space: &Space) -> Result<(Vec<f32>, Vec<f32>)> {
+    match action_space {
+        Space::Box { low, high } => Ok((low.clone(), high.clone())),
+        other => Err(Error::invalid(
+            "action space",
+            format!("{other:?}"),
+            "a bounded box (MQL is TD3-based)",
+        )),
+    }
 }
 
 /// Figures of one adaptation.
@@ -460,6 +622,14 @@ fn saved_with_replay() -> bool {
     true
 }
 
+/// A damaged or mismatched checkpoint, naming its file.
+fn corrupt(ck: &Checkpoint, what: String) -> Error {
+    Error::Corrupt {
+        path: ck.source().to_path_buf(),
+        what,
+    }
+}
+
 fn bits32(xs: &[f32]) -> Vec<u32> {
     xs.iter().map(|x| x.to_bits()).collect()
 }
@@ -496,16 +666,7 @@ impl Mql {
         config.validate()?;
         at_least("MQL training tasks", tasks as u64, 1)?;
         let obs_dim = observation_space.flat_dim();
-        let (low, high) = match action_space {
-            Space::Box { low, high } => (low.clone(), high.clone()),
-            other => {
-                return Err(Error::invalid(
-                    "action space",
-                    format!("{other:?}"),
-                    "a bounded box (MQL is TD3-based)",
-                ));
-            }
-        };
+        let (low, high) = action_box(action_space)?;
         let shape = ContextShape {
             obs_dim,
             act_dim: low.len(),
@@ -525,50 +686,14 @@ impl Mql {
             derive_seed(seed, &[stream::NETWORKS]),
         )?;
         let enc = if config.context {
-            let net = ContextEncoder::new(shape)?;
-            let actor = net.init(&mut rng_from(derive_seed(
-                seed,
-                &[stream::NETWORKS, stream::ENCODER_ACTOR],
-            )));
-            let critic = net.init(&mut rng_from(derive_seed(
-                seed,
-                &[stream::NETWORKS, stream::ENCODER_CRITIC],
-            )));
-            let adam = AdamConfig {
-                lr: config.td3.learning_rate as f32,
-                eps: config.td3.adam_eps as f32,
-                ..AdamConfig::default()
-            };
-            Some(Encoders {
-                adam_actor: Adam::new(actor.len(), adam),
-                adam_critic: Adam::new(critic.len(), adam),
-                actor_t: actor.clone(),
-                critic_t: critic.clone(),
-                actor,
-                critic,
-                net,
-                ws_a: ContextWorkspace::default(),
-                ws_c: ContextWorkspace::default(),
-                ws_t: ContextWorkspace::default(),
-                grad: Vec::new(),
-                gctx: Vec::new(),
-            })
+            Some(Encoders::new(&config, shape, seed)?)
         } else {
             None
         };
         let buffers = (0..tasks)
             .map(|_| ContextReplay::new(shape, config.td3.buffer_size))
             .collect::<Result<Vec<_>>>()?;
-        let episodes = (0..tasks)
-            .map(|_| Episode {
-                active: false,
-                obs: vec![0.0; obs_dim],
-                history: History::new(shape),
-                pos: 0,
-                ret: 0.0,
-                count: 0,
-            })
-            .collect();
+        let episodes = (0..tasks).map(|_| Episode::idle(shape)).collect();
         Ok(Mql {
             nets: MqlNets {
                 agent,
@@ -632,12 +757,7 @@ impl Mql {
     fn save_parts(&self, ck: &mut Checkpoint, prefix: &str, replay: bool) -> Result<()> {
         self.nets.agent.save(ck, &format!("{prefix}.agent"))?;
         if let Some(e) = &self.nets.enc {
-            ck.insert_vector(&format!("{prefix}.enc.actor"), &e.actor)?;
-            ck.insert_vector(&format!("{prefix}.enc.critic"), &e.critic)?;
-            ck.insert_vector(&format!("{prefix}.enc.actor_target"), &e.actor_t)?;
-            ck.insert_vector(&format!("{prefix}.enc.critic_target"), &e.critic_t)?;
-            ck.insert_adam(&format!("{prefix}.enc.actor_adam"), &e.adam_actor)?;
-            ck.insert_adam(&format!("{prefix}.enc.critic_adam"), &e.adam_critic)?;
+            e.save(ck, prefix)?;
         }
         if replay {
             for (k, b) in self.buffers.iter().enumerate() {
@@ -686,10 +806,6 @@ impl Mql {
         action_space: &Space,
     ) -> Result<Self> {
         let st: SavedMql = ck.json(&format!("{prefix}.state"))?;
-        let corrupt = |what: String| Error::Corrupt {
-            path: ck.source().to_path_buf(),
-            what,
-        };
         let mut m = Mql::new(
             st.config,
             st.tasks,
@@ -701,69 +817,26 @@ impl Mql {
             || st.low != bits32(&m.low)
             || st.high != bits32(&m.high)
         {
-            return Err(corrupt(format!(
-                "MQL learner `{prefix}` was saved for other spaces ({}-D observations, actions \
-                 in {:?} .. {:?})",
-                st.obs_dim,
-                from_bits32(&st.low),
-                from_bits32(&st.high)
-            )));
+            return Err(corrupt(
+                ck,
+                format!(
+                    "MQL learner `{prefix}` was saved for other spaces ({}-D observations, \
+                     actions in {:?} .. {:?})",
+                    st.obs_dim,
+                    from_bits32(&st.low),
+                    from_bits32(&st.high)
+                ),
+            ));
         }
-        let agent = Td3Agent::load(ck, &format!("{prefix}.agent"))?;
-        if agent.feat_dim() != m.nets.agent.feat_dim() || agent.act_dim() != m.nets.agent.act_dim()
-        {
-            return Err(corrupt(format!(
-                "MQL agent `{prefix}` has {} inputs and {} actions, its config {} and {}",
-                agent.feat_dim(),
-                agent.act_dim(),
-                m.nets.agent.feat_dim(),
-                m.nets.agent.act_dim()
-            )));
-        }
-        m.nets.agent = agent;
+        m.nets.load_agent(ck, prefix)?;
         if let Some(e) = &mut m.nets.enc {
-            ck.read_vector(&format!("{prefix}.enc.actor"), &mut e.actor)?;
-            ck.read_vector(&format!("{prefix}.enc.critic"), &mut e.critic)?;
-            ck.read_vector(&format!("{prefix}.enc.actor_target"), &mut e.actor_t)?;
-            ck.read_vector(&format!("{prefix}.enc.critic_target"), &mut e.critic_t)?;
-            ck.restore_adam(&format!("{prefix}.enc.actor_adam"), &mut e.adam_actor)?;
-            ck.restore_adam(&format!("{prefix}.enc.critic_adam"), &mut e.adam_critic)?;
+            e.restore(ck, prefix)?;
         }
         // A policy checkpoint (`save_policy`) has no buffers: they stay empty.
-        let saved_buffers = if st.replay { m.buffers.len() } else { 0 };
-        for (k, slot) in m.buffers.iter_mut().enumerate().take(saved_buffers) {
-            let b = ContextReplay::load(ck, &format!("{prefix}.replay.{k}"))?;
-            if b.shape() != slot.shape() || b.capacity() != slot.capacity() {
-                return Err(corrupt(format!(
-                    "MQL replay buffer `{prefix}.replay.{k}` does not match its config"
-                )));
-            }
-            *slot = b;
+        if st.replay {
+            m.load_buffers(ck, prefix)?;
         }
-        if st.episodes.len() != m.episodes.len() {
-            return Err(corrupt(format!(
-                "MQL learner `{prefix}` has {} episodes in progress for {} tasks",
-                st.episodes.len(),
-                m.episodes.len()
-            )));
-        }
-        for (dst, e) in m.episodes.iter_mut().zip(&st.episodes) {
-            if e.obs.len() != dst.obs.len() {
-                return Err(corrupt(format!(
-                    "MQL episode observation of `{prefix}` has {} values, expected {}",
-                    e.obs.len(),
-                    dst.obs.len()
-                )));
-            }
-            dst.history
-                .set(&from_bits32(&e.history))
-                .map_err(|err| corrupt(format!("MQL episode history of `{prefix}`: {err}")))?;
-            dst.active = e.active;
-            dst.obs = from_bits32(&e.obs);
-            dst.pos = e.pos;
-            dst.ret = f64::from_bits(e.ret);
-            dst.count = e.count;
-        }
+        m.restore_episodes(ck, prefix, &st.episodes)?;
         m.counters = st.counters;
         m.finished = st
             .finished
@@ -771,6 +844,63 @@ impl Mql {
             .map(|&(k, r)| (k, f64::from_bits(r)))
             .collect();
         Ok(m)
+    }
+
+    /// Replaces the fresh buffers of a learner being loaded by the saved ones, which must
+    /// have the shape and capacity its config gives.
+    fn load_buffers(&mut self, ck: &Checkpoint, prefix: &str) -> Result<()> {
+        for (k, slot) in self.buffers.iter_mut().enumerate() {
+            let b = ContextReplay::load(ck, &format!("{prefix}.replay.{k}"))?;
+            if b.shape() != slot.shape() || b.capacity() != slot.capacity() {
+                return Err(corrupt(
+                    ck,
+                    format!("MQL replay buffer `{prefix}.replay.{k}` does not match its config"),
+                ));
+            }
+            *slot = b;
+        }
+        Ok(())
+    }
+
+    /// Restores the episodes in progress of a learner being loaded (one per task, each with
+    /// its observation and history), so that training continues mid-episode.
+    fn restore_episodes(
+        &mut self,
+        ck: &Checkpoint,
+        prefix: &str,
+        saved: &[SavedEpisode],
+    ) -> Result<()> {
+        if saved.len() != self.episodes.len() {
+            return Err(corrupt(
+                ck,
+                format!(
+                    "MQL learner `{prefix}` has {} episodes in progress for {} tasks",
+                    saved.len(),
+                    self.episodes.len()
+                ),
+            ));
+        }
+        for (dst, e) in self.episodes.iter_mut().zip(saved) {
+            if e.obs.len() != dst.obs.len() {
+                return Err(corrupt(
+                    ck,
+                    format!(
+                        "MQL episode observation of `{prefix}` has {} values, expected {}",
+                        e.obs.len(),
+                        dst.obs.len()
+                    ),
+                ));
+            }
+            dst.history
+                .set(&from_bits32(&e.history))
+                .map_err(|err| corrupt(ck, format!("MQL episode history of `{prefix}`: {err}")))?;
+            dst.active = e.active;
+            dst.obs = from_bits32(&e.obs);
+            dst.pos = e.pos;
+            dst.ret = f64::from_bits(e.ret);
+            dst.count = e.count;
+        }
+        Ok(())
     }
 
     /// The deterministic meta-trained policy (TD3-context: the actor on `[obs, context]`),
@@ -952,96 +1082,26 @@ impl Mql {
     ) -> Result<(MqlNets, AdaptStats)> {
         self.check_env(env)?;
         cfg.validate()?;
+        // 1. A copy of the networks; theta_meta, as it is now, is the anchor.
         let mut nets = self.nets.try_clone()?;
         if cfg.reset_optimizer {
             nets.reset_optimizers();
         }
         let anchor = nets.anchor();
         let step = self.counters.global_step;
-        // 2. The new-task buffer, collected with the meta-policy and exploration noise.
-        let mut new_buf = ContextReplay::new(nets.shape, cfg.new_task_steps)?;
-        let mut ep = Episode {
-            active: false,
-            obs: vec![0.0; nets.shape.obs_dim],
-            history: History::new(nets.shape),
-            pos: 0,
-            ret: 0.0,
-            count: 0,
-        };
-        for t in 0..cfg.new_task_steps {
-            if !ep.active {
-                env.reset(
-                    Some(derive_seed(seed, &[adapt_stream::RESET, ep.count])),
-                    &mut ep.obs,
-                )?;
-                ep.history.clear();
-                ep.pos = 0;
-                ep.active = true;
-            }
-            let mut rng = rng_from(derive_seed(seed, &[adapt_stream::EXPLORE, t as u64]));
-            let a = Self::explore(
-                &mut nets,
-                &self.config.td3,
-                &self.low,
-                &self.high,
-                &ep,
-                false,
-                &mut rng,
-            )?;
-            let mut next = vec![0.0; ep.obs.len()];
-            let info = env.step(ActionRef::Continuous(&a), &mut next)?;
-            check(&next, "new-task observation", step)?;
-            let r = info.reward as f32;
-            new_buf.push(&ep.obs, &a, r, &next, info.terminated, ep.pos)?;
-            ep.history.push(&a, r, &ep.obs);
-            ep.obs = next;
-            ep.pos += 1;
-            if info.done() {
-                ep.active = false;
-                ep.count += 1;
-            }
-        }
+        // 2. The new-task buffer.
+        let new_buf = self.collect_new_task(&mut nets, env, seed, cfg.new_task_steps)?;
         let mut stats = AdaptStats {
             new_task_steps: cfg.new_task_steps,
             ess: f64::NAN,
             propensity_accuracy: f64::NAN,
             ..AdaptStats::default()
         };
-        // 3. Propensity model on context features (observations without context).
-        // Before meta-training there is no meta-training data to weigh (or to step on).
+        // 3. The propensity model, its weights' ESS and lambda. Before meta-training there
+        // is no meta-training data to weigh (or to step on).
         let have_meta = self.buffers.iter().any(|b| !b.is_empty());
         let model = if cfg.propensity && have_meta {
-            let mut rng = rng_from(derive_seed(seed, &[adapt_stream::PROPENSITY]));
-            let mut meta = MqlBatch::default();
-            sample_tasks(&self.buffers, &mut rng, cfg.propensity_samples, &mut meta);
-            let mut newb = MqlBatch::default();
-            new_buf.sample_into(
-                &mut rng,
-                cfg.propensity_samples.min(new_buf.len()),
-                0,
-                &mut newb,
-            );
-            let fm = features(&mut nets, &meta);
-            let fnew = features(&mut nets, &newb);
-            let dim = fm.len() / meta.size.max(1);
-            let mut x = fm.clone();
-            x.extend_from_slice(&fnew);
-            let mut y = vec![true; meta.size];
-            y.extend(std::iter::repeat_n(false, newb.size));
-            let m = LogisticRegression::fit(&x, dim, &y, &cfg.logistic)?;
-            let w = propensity_weights(&m.logits(&fm), &cfg.weights);
-            stats.ess = effective_sample_size(&w);
-            stats.propensity_accuracy = m.accuracy(&x, &y);
-            let mut sums = vec![(0.0, 0usize); self.buffers.len()];
-            for (wi, &k) in w.iter().zip(&meta.task) {
-                sums[k].0 += wi;
-                sums[k].1 += 1;
-            }
-            stats.mean_weight_per_task = sums
-                .iter()
-                .map(|(s, n)| if *n > 0 { s / *n as f64 } else { f64::NAN })
-                .collect();
-            Some(m)
+            Some(self.fit_propensity(&mut nets, &new_buf, seed, cfg, &mut stats)?)
         } else {
             None
         };
@@ -1055,8 +1115,8 @@ impl Mql {
         stats.lambda = lambda;
         let prox = cfg.proximal.then_some((&anchor, lambda));
         // 4. TD3 steps on the new-task data.
-        let mut b = MqlBatch::default();
         let bs = self.config.td3.batch_size;
+        let mut b = MqlBatch::default();
         for u in 0..cfg.new_task_updates {
             let mut rng = rng_from(derive_seed(
                 seed,
@@ -1085,6 +1145,102 @@ impl Mql {
         Ok((nets, stats))
     }
 
+    /// Adaptation's step 2: `steps` env steps on the new task with the meta-policy and
+    /// TD3's exploration noise (never uniform: the point is to see how the meta-policy
+    /// behaves there), into a buffer of their own. Episode `e` is reset with
+    /// `[adapt_stream::RESET, e]`, step `t` explores with `[adapt_stream::EXPLORE, t]`.
+    fn collect_new_task(
+        &self,
+        nets: &mut MqlNets,
+        env: &mut dyn Env,
+        seed: u64,
+        steps: usize,
+    ) -> Result<ContextReplay> {
+        let step = self.counters.global_step;
+        let mut new_buf = ContextReplay::new(nets.shape, steps)?;
+        let mut ep = Episode::idle(nets.shape);
+        for t in 0..steps {
+            if !ep.active {
+                env.reset(
+                    Some(derive_seed(seed, &[adapt_stream::RESET, ep.count])),
+                    &mut ep.obs,
+                )?;
+                ep.history.clear();
+                ep.pos = 0;
+                ep.active = true;
+            }
+            let mut rng = rng_from(derive_seed(seed, &[adapt_stream::EXPLORE, t as u64]));
+            let a = Self::explore(
+                nets,
+                &self.config.td3,
+                &self.low,
+                &self.high,
+                &ep,
+                false,
+                &mut rng,
+            )?;
+            let mut next = vec![0.0; ep.obs.len()];
+            let info = env.step(ActionRef::Continuous(&a), &mut next)?;
+            check(&next, "new-task observation", step)?;
+            let r = info.reward as f32;
+            new_buf.push(&ep.obs, &a, r, &next, info.terminated, ep.pos)?;
+            ep.history.push(&a, r, &ep.obs);
+            ep.obs = next;
+            ep.pos += 1;
+            if info.done() {
+                ep.active = false;
+                ep.count += 1;
+            }
+        }
+        Ok(new_buf)
+    }
+
+    /// Adaptation's step 3: the propensity model on the actor's context features of
+    /// `cfg.propensity_samples` meta-training rows (label +1) and as many new-task rows as
+    /// there are, at most as many (label -1), all drawn from `[adapt_stream::PROPENSITY]`.
+    /// Records in `stats` the ESS of the weights it gives the meta-training rows, its
+    /// training accuracy and the mean weight per meta-training task.
+    fn fit_propensity(
+        &self,
+        nets: &mut MqlNets,
+        new_buf: &ContextReplay,
+        seed: u64,
+        cfg: &AdaptConfig,
+        stats: &mut AdaptStats,
+    ) -> Result<LogisticRegression> {
+        let mut rng = rng_from(derive_seed(seed, &[adapt_stream::PROPENSITY]));
+        let mut meta = MqlBatch::default();
+        sample_tasks(&self.buffers, &mut rng, cfg.propensity_samples, &mut meta);
+        let mut newb = MqlBatch::default();
+        new_buf.sample_into(
+            &mut rng,
+            cfg.propensity_samples.min(new_buf.len()),
+            0,
+            &mut newb,
+        );
+        let fm = features(nets, &meta);
+        let fnew = features(nets, &newb);
+        let dim = fm.len() / meta.size.max(1);
+        let mut x = fm.clone();
+        x.extend_from_slice(&fnew);
+        let mut y = vec![true; meta.size];
+        y.extend(std::iter::repeat_n(false, newb.size));
+        let m = LogisticRegression::fit(&x, dim, &y, &cfg.logistic)?;
+        let w = propensity_weights(&m.logits(&fm), &cfg.weights);
+        stats.ess = effective_sample_size(&w);
+        stats.propensity_accuracy = m.accuracy(&x, &y);
+        let mut sums = vec![(0.0, 0usize); self.buffers.len()];
+        for (wi, &k) in w.iter().zip(&meta.task) {
+            sums[k].0 += wi;
+            sums[k].1 += 1;
+        }
+        stats.mean_weight_per_task = sums
+            .iter()
+            .map(|(s, n)| if *n > 0 { s / *n as f64 } else { f64::NAN })
+            .collect();
+        Ok(m)
+    }
+
     /// Evaluates adapted networks (from [`Mql::adapt`]) on `env`.
     pub fn evaluate_adapted(
         &self,
@@ -1109,9 +1265,6 @@ fn features(nets: &mut MqlNets, b: &MqlBatch) -> Vec<f32> {
     }
 }
 
-/// Seeded deterministic episodes (episode `e` reset with `derive_seed(seed, [e])`, as
-/// [`metarl_algos::eval::evaluate_policy`] does), the context built online from the episode's
-/// own (action, reward, observation) tuples.
 /// An MQL actor with its episode's context, stepped by hand ([`Mql::policy`]): call
 /// [`ContextPolicy::reset`] at an episode's start, [`ContextPolicy::act`] for each observation
 /// and [`ContextPolicy::record`] with the step's outcome. The same actions as
@@ -1145,6 +1298,9 @@ impl ContextPolicy {
     }
 }
 
+/// Seeded deterministic episodes (episode `e` reset with `derive_seed(seed, [e])`, as
+/// [`metarl_algos::eval::evaluate_policy`] does), the context built online from the episode's
+/// own (action, reward, observation) tuples.
 fn evaluate_nets(
     nets: &mut MqlNets,
     env: &mut dyn Env,

@@ -132,6 +132,184 @@ fn cholesky_solve(a: &mut [f64], b: &mut [f64], n: usize) -> Result<()> {
     Ok(())
 }
 
+/// Checks [`LogisticRegression::fit`]'s inputs: `labels.len()` rows of `dim >= 1` finite
+/// features, both classes present (otherwise the intercept has no finite optimum).
+fn check_fit_inputs(features: &[f32], dim: usize, labels: &[bool]) -> Result<()> {
+    let n = labels.len();
+    if dim == 0 || features.len() != n * dim {
+        return Err(Error::invalid(
+            "propensity features",
+            format!(
+                "{} values for {n} labels of dimension {dim}",
+                features.len()
+            ),
+            "labels x dim values, dim >= 1",
+        ));
+    }
+    let pos = labels.iter().filter(|&&y| y).count();
+    if pos == 0 || pos == n {
+        return Err(Error::invalid(
+            "propensity labels",
+            format!("{pos} of {n} positive"),
+            "both classes (meta-training and new-task samples)",
+        ));
+    }
+    if let Some(i) = features.iter().position(|x| !x.is_finite()) {
+        return Err(Error::NonFinite {
+            quantity: format!("propensity feature {} of sample {}", i % dim, i / dim),
+            step: 0,
+        });
+    }
+    Ok(())
+}
+
+/// The pooled per-feature mean and standard deviation of the `n` rows of `features` (the
+/// standardisation `z = (x - mean) / scale`), or zeros and ones when `standardize` is off.
+fn standardisation(
+    features: &[f32],
+    dim: usize,
+    n: usize,
+    standardize: bool,
+) -> (Vec<f64>, Vec<f64>) {
+    let mut mean = vec![0.0; dim];
+    let mut scale = vec![1.0; dim];
+    if standardize {
+        for row in features.chunks_exact(dim) {
+            for (m, &x) in mean.iter_mut().zip(row) {
+                *m += f64::from(x);
+            }
+        }
+        mean.iter_mut().for_each(|m| *m /= n as f64);
+        let mut var = vec![0.0; dim];
+        for row in features.chunks_exact(dim) {
+            for ((v, &x), m) in var.iter_mut().zip(row).zip(&mean) {
+                *v += (f64::from(x) - m).powi(2);
+            }
+        }
+        for (s, v) in scale.iter_mut().zip(var) {
+            let sd = (v / n as f64).sqrt();
+            // A constant feature carries no information; leave it unscaled.
+            *s = if sd > 1e-12 { sd } else { 1.0 };
+        }
+    }
+    (mean, scale)
+}
+
+/// scikit-learn's objective on standardised rows `z` (`n x dim`) with labels `y` in {-1, +1},
+/// as a function of `theta = [w, b]` (`dim + 1` values, the intercept last).
+struct Objective {
+    z: Vec<f64>,
+    y: Vec<f64>,
+    dim: usize,
+    c: f64,
+}
+
+impl Objective {
+    /// `0.5 ||w||² + C Σ_i log(1 + exp(-y_i (w·z_i + b)))`.
+    fn value(&self, theta: &[f64]) -> f64 {
+        let (dim, c) = (self.dim, self.c);
+        let w = &theta[..dim];
+        let mut f = 0.5 * w.iter().map(|v| v * v).sum::<f64>();
+        for (row, &yi) in self.z.chunks_exact(dim).zip(&self.y) {
+            let t = row.iter().zip(w).map(|(a, b)| a * b).sum::<f64>() + theta[dim];
+            f += c * log1p_exp(-yi * t);
+        }
+        f
+    }
+
+    /// The gradient at `theta` into `grad` and the lower triangle of the Hessian into `hess`
+    /// (`(dim + 1)²`, row-major); both are overwritten.
+    fn gradient_hessian(&self, theta: &[f64], grad: &mut [f64], hess: &mut [f64]) {
+        let (dim, c) = (self.dim, self.c);
+        let p = dim + 1;
+        grad.fill(0.0);
+        hess.fill(0.0);
+        // The regulariser's part: w (the intercept is not penalised) and the identity.
+        for (g, &w) in grad.iter_mut().zip(&theta[..dim]) {
+            *g = w;
+        }
+        for j in 0..dim {
+            hess[j * p + j] = 1.0;
+        }
+        for (row, &yi) in self.z.chunks_exact(dim).zip(&self.y) {
+            let t = row.iter().zip(theta).map(|(a, b)| a * b).sum::<f64>() + theta[dim];
+            // d/dt of log(1 + exp(-y t)) = -y σ(-y t); second derivative σ(t)(1 - σ(t)).
+            let g1 = -yi * sigmoid(-yi * t) * c;
+            let s = sigmoid(t);
+            let h1 = c * s * (1.0 - s);
+            for j in 0..p {
+                let xj = if j < dim { row[j] } else { 1.0 };
+                grad[j] += g1 * xj;
+                for k in 0..=j {
+                    let xk = if k < dim { row[k] } else { 1.0 };
+                    hess[j * p + k] += h1 * xj * xk;
+                }
+            }
+        }
+    }
+
+    /// Backtracking (Armijo) along the Newton direction `-step` from `theta`, whose objective
+    /// is `f` and gradient `grad`: halves the step from 1 until the objective drops enough
+    /// (or the step is below 1e-10). Writes the accepted point into `next`, returns its
+    /// objective.
+    fn backtrack(
+        &self,
+        theta: &[f64],
+        step: &[f64],
+        grad: &[f64],
+        f: f64,
+        next: &mut [f64],
+    ) -> f64 {
+        let slope: f64 = -grad.iter().zip(step).map(|(g, s)| g * s).sum::<f64>();
+        let mut t = 1.0;
+        loop {
+            for ((n, th), s) in next.iter_mut().zip(theta).zip(step) {
+                *n = th - t * s;
+            }
+            let fn_ = self.value(next);
+            if fn_ <= f + 1e-4 * t * slope || t < 1e-10 {
+                return fn_;
+            }
+            t *= 0.5;
+        }
+    }
+
+    /// Newton's method from zero: at most `config.max_iter` steps, stopping once the
+    /// gradient's largest component is below `tol * (1 + C n)`. Returns `theta`, the steps
+    /// taken and the final gradient's largest component.
+    fn minimise(&self, config: &LogisticConfig) -> Result<(Vec<f64>, usize, f64)> {
+        let n = self.y.len();
+        let p = self.dim + 1;
+        let mut theta = vec![0.0; p];
+        let mut grad = vec![0.0; p];
+        let mut hess = vec![0.0; p * p];
+        let mut next = vec![0.0; p];
+        let mut f = self.value(&theta);
+        let mut iterations = 0;
+        let mut grad_max = f64::INFINITY;
+        for it in 0..=config.max_iter {
+            self.gradient_hessian(&theta, &mut grad, &mut hess);
+            grad_max = grad.iter().fold(0.0, |m: f64, g| m.max(g.abs()));
+            // The gradient scales with C n, so the tolerance does too (a fit with a huge C,
+            // almost unregularised, cannot get its gradient below 1e-10 in f64).
+            if grad_max < config.tol * (1.0 + self.c * n as f64) || it == config.max_iter {
+                break;
+            }
+            for j in 0..p {
+                for k in j + 1..p {
+                    hess[j * p + k] = hess[k * p + j];
+                }
+            }
+            let mut step = grad.clone();
+            cholesky_solve(&mut hess, &mut step, p)?;
+            f = self.backtrack(&theta, &step, &grad, f, &mut next);
+            theta.copy_from_slice(&next);
+            iterations = it + 1;
+        }
+        Ok((theta, iterations, grad_max))
+    }
+}
+
 impl LogisticRegression {
     /// Fits the model to the rows of `features` (`n x dim`, row-major) with labels `labels`
     /// (`true` = +1, the meta-training class). Both classes must occur.
@@ -142,52 +320,9 @@ impl LogisticRegression {
         config: &LogisticConfig,
     ) -> Result<Self> {
         config.validate()?;
+        check_fit_inputs(features, dim, labels)?;
         let n = labels.len();
-        if dim == 0 || features.len() != n * dim {
-            return Err(Error::invalid(
-                "propensity features",
-                format!(
-                    "{} values for {n} labels of dimension {dim}",
-                    features.len()
-                ),
-                "labels x dim values, dim >= 1",
-            ));
-        }
-        let pos = labels.iter().filter(|&&y| y).count();
-        if pos == 0 || pos == n {
-            return Err(Error::invalid(
-                "propensity labels",
-                format!("{pos} of {n} positive"),
-                "both classes (meta-training and new-task samples)",
-            ));
-        }
-        if let Some(i) = features.iter().position(|x| !x.is_finite()) {
-            return Err(Error::NonFinite {
-                quantity: format!("propensity feature {} of sample {}", i % dim, i / dim),
-                step: 0,
-            });
-        }
-        let mut mean = vec![0.0; dim];
-        let mut scale = vec![1.0; dim];
-        if config.standardize {
-            for row in features.chunks_exact(dim) {
-                for (m, &x) in mean.iter_mut().zip(row) {
-                    *m += f64::from(x);
-                }
-            }
-            mean.iter_mut().for_each(|m| *m /= n as f64);
-            let mut var = vec![0.0; dim];
-            for row in features.chunks_exact(dim) {
-                for ((v, &x), m) in var.iter_mut().zip(row).zip(&mean) {
-                    *v += (f64::from(x) - m).powi(2);
-                }
-            }
-            for (s, v) in scale.iter_mut().zip(var) {
-                let sd = (v / n as f64).sqrt();
-                // A constant feature carries no information; leave it unscaled.
-                *s = if sd > 1e-12 { sd } else { 1.0 };
-            }
-        }
+        let (mean, scale) = standardisation(features, dim, n, config.standardize);
         let z: Vec<f64> = features
             .chunks_exact(dim)
             .flat_map(|row| {
@@ -198,78 +333,13 @@ impl LogisticRegression {
             })
             .collect();
         let y: Vec<f64> = labels.iter().map(|&l| if l { 1.0 } else { -1.0 }).collect();
-        let c = config.c;
-        let p = dim + 1; // weights, then the intercept
-        let objective = |theta: &[f64]| -> f64 {
-            let w = &theta[..dim];
-            let mut f = 0.5 * w.iter().map(|v| v * v).sum::<f64>();
-            for (row, &yi) in z.chunks_exact(dim).zip(&y) {
-                let t = row.iter().zip(w).map(|(a, b)| a * b).sum::<f64>() + theta[dim];
-                f += c * log1p_exp(-yi * t);
-            }
-            f
+        let objective = Objective {
+            z,
+            y,
+            dim,
+            c: config.c,
         };
-        let mut theta = vec![0.0; p];
-        let mut grad = vec![0.0; p];
-        let mut hess = vec![0.0; p * p];
-        let mut f = objective(&theta);
-        let mut iterations = 0;
-        let mut grad_max = f64::INFINITY;
-        for it in 0..=config.max_iter {
-            grad.fill(0.0);
-            hess.fill(0.0);
-            for (g, &w) in grad.iter_mut().zip(&theta[..dim]) {
-                *g = w;
-            }
-            for j in 0..dim {
-                hess[j * p + j] = 1.0;
-            }
-            for (row, &yi) in z.chunks_exact(dim).zip(&y) {
-                let t = row.iter().zip(&theta).map(|(a, b)| a * b).sum::<f64>() + theta[dim];
-                // d/dt of log(1 + exp(-y t)) = -y σ(-y t); second derivative σ(t)(1 - σ(t)).
-                let g1 = -yi * sigmoid(-yi * t) * c;
-                let s = sigmoid(t);
-                let h1 = c * s * (1.0 - s);
-                for j in 0..p {
-                    let xj = if j < dim { row[j] } else { 1.0 };
-                    grad[j] += g1 * xj;
-                    for k in 0..=j {
-                        let xk = if k < dim { row[k] } else { 1.0 };
-                        hess[j * p + k] += h1 * xj * xk;
-                    }
-                }
-            }
-            grad_max = grad.iter().fold(0.0, |m: f64, g| m.max(g.abs()));
-            // The gradient scales with C n, so the tolerance does too (a fit with a huge C,
-            // almost unregularised, cannot get its gradient below 1e-10 in f64).
-            if grad_max < config.tol * (1.0 + c * n as f64) || it == config.max_iter {
-                break;
-            }
-            for j in 0..p {
-                for k in j + 1..p {
-                    hess[j * p + k] = hess[k * p + j];
-                }
-            }
-            let mut step = grad.clone();
-            cholesky_solve(&mut hess, &mut step, p)?;
-            // Backtracking (Armijo) on the Newton direction -step.
-            let slope: f64 = -grad.iter().zip(&step).map(|(g, s)| g * s).sum::<f64>();
-            let mut t = 1.0;
-            let mut next = vec![0.0; p];
-            loop {
-                for ((n, th), s) in next.iter_mut().zip(&theta).zip(&step) {
-                    *n = th - t * s;
-                }
-                let fn_ = objective(&next);
-                if fn_ <= f + 1e-4 * t * slope || t < 1e-10 {
-                    f = fn_;
-                    break;
-                }
-                t *= 0.5;
-            }
-            theta.copy_from_slice(&next);
-            iterations = it + 1;
-        }
+        let (theta, iterations, grad_max) = objective.minimise(config)?;
         if theta.iter().any(|v| !v.is_finite()) {
             return Err(Error::NonFinite {
                 quantity: "propensity model parameters".into(),
