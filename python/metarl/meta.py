@@ -223,7 +223,8 @@ def resume(
 
 def theta_arrays(theta_json: str) -> dict[str, Any]:
     """Meta-parameters from ``theta.json`` (floats stored as bit patterns) as numpy arrays,
-    with the run summary's fingerprint (FNV-1a over the bits)."""
+    with the run summary's fingerprint (``metarl_nn::params::Fingerprint``: FNV-1a over the
+    little-endian bytes of the policy, value, observation mean, variance and count)."""
     t = json.loads(theta_json)
     policy = np.array(t["policy"], dtype=np.uint32).view(np.float32)
     value = np.array(t["value"], dtype=np.uint32).view(np.float32)
@@ -232,8 +233,15 @@ def theta_arrays(theta_json: str) -> dict[str, Any]:
     var = np.array(stats["var"], dtype=np.uint64).view(np.float64)
     count = np.array([stats["count"]], dtype=np.uint64).view(np.float64)[0]
     h = 0xCBF29CE484222325
-    for bits in list(t["policy"]) + list(t["value"]) + list(stats["mean"]) + list(stats["var"]) + [stats["count"]]:
-        h = ((h ^ int(bits)) * 0x100000001B3) & 0xFFFFFFFFFFFFFFFF
+    parts = (
+        np.array(t["policy"], dtype="<u4"),
+        np.array(t["value"], dtype="<u4"),
+        np.array(stats["mean"], dtype="<u8"),
+        np.array(stats["var"], dtype="<u8"),
+        np.array([stats["count"]], dtype="<u8"),
+    )
+    for byte in b"".join(p.tobytes() for p in parts):
+        h = ((h ^ byte) * 0x100000001B3) & 0xFFFFFFFFFFFFFFFF
     return {
         "policy": policy,
         "value": value,

@@ -8,6 +8,7 @@
 use metarl_algos::ppo::{Ppo, PpoParams};
 use metarl_core::stats::RunningStats;
 use metarl_core::{Error, Result};
+use metarl_nn::params::Fingerprint;
 use serde::{Deserialize, Serialize};
 
 /// Serialises `f32` vectors as their bit patterns, so a JSON round trip is exact.
@@ -110,23 +111,16 @@ impl MetaParams {
         self.len() == 0
     }
 
-    /// FNV-1a hash of the bit patterns of parameters and statistics: equal for bit-identical
-    /// thetas (for logs and tests).
+    /// The parameter fingerprint ([`metarl_nn::params::Fingerprint`], the hash every learner
+    /// prints) fed theta's parameters as [`PpoParams::fingerprint`] is (policy, then value),
+    /// then the normaliser's mean, variance and count: equal for bit-identical thetas, and
+    /// different for thetas that differ only in their statistics.
     pub fn fingerprint(&self) -> u64 {
-        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-        let mut eat = |bits: u64| {
-            h ^= bits;
-            h = h.wrapping_mul(0x0100_0000_01b3);
-        };
-        for x in self.policy.iter().chain(&self.value) {
-            eat(u64::from(x.to_bits()));
-        }
         let s = &self.obs_stats;
-        for x in s.mean.iter().chain(&s.var) {
-            eat(x.to_bits());
-        }
-        eat(s.count.to_bits());
-        h
+        let mut h = Fingerprint::new();
+        h.f32s(&self.policy).f32s(&self.value);
+        h.f64s(&s.mean).f64s(&s.var).f64s(&[s.count]);
+        h.finish()
     }
 
     /// Checks that `other` has the same shape (parameter counts, statistics dimension).

@@ -8,6 +8,7 @@
 //! checkpoint can record which kernels wrote it and a resume can say when they differ.
 
 use crate::optim::{Adam, AdamConfig};
+use crate::params::Fingerprint;
 use crate::{Activation, Gru, Mlp};
 use metarl_core::rng::{rng_from, splitmix64};
 use std::sync::OnceLock;
@@ -29,18 +30,9 @@ fn inputs(n: usize, salt: u64) -> Vec<f32> {
         .collect()
 }
 
-/// FNV-1a over the bit patterns.
-fn hash(h: &mut u64, xs: &[f32]) {
-    for x in xs {
-        for b in x.to_bits().to_le_bytes() {
-            *h ^= u64::from(b);
-            *h = h.wrapping_mul(0x100_0000_01b3);
-        }
-    }
-}
-
 fn compute() -> u64 {
-    let mut h = 0xcbf2_9ce4_8422_2325u64;
+    // The parameter fingerprint's hash over every result, in order.
+    let mut h = Fingerprint::new();
     // A TD3-like critic (wide layers: the packed GEMM) with a narrow output (packing-free
     // kernel), forward, backward with the input gradient, and one Adam step.
     let batch = 48;
@@ -54,16 +46,16 @@ fn compute() -> u64 {
         let mut ws = mlp.workspace();
         let x = inputs(batch * widths[0], 1);
         let y = mlp.forward(&params, &x, &mut ws).to_vec();
-        hash(&mut h, &y);
+        h.f32s(&y);
         let gy = inputs(y.len(), 2);
         let mut gp = mlp.zeros();
         let mut gx = vec![0.0; x.len()];
         mlp.backward(&params, &mut ws, &gy, &mut gp, Some(&mut gx));
-        hash(&mut h, &gp);
-        hash(&mut h, &gx);
+        h.f32s(&gp);
+        h.f32s(&gx);
         let mut adam = Adam::new(params.len(), AdamConfig::default());
         adam.step(&mut params, &gp);
-        hash(&mut h, &params);
+        h.f32s(&params);
     }
     // An MQL-like context GRU over a short history.
     let (input, hidden, steps, seqs) = (24, 20, 5, 40);
@@ -75,7 +67,7 @@ fn compute() -> u64 {
     let out = gru
         .forward(&params, &x, &vec![0.0; seqs * hidden], steps, &mut ws)
         .to_vec();
-    hash(&mut h, &out);
+    h.f32s(&out);
     let gfinal = inputs(seqs * hidden, 4);
     let mut gp = gru.zeros();
     let mut gx = vec![0.0; x.len()];
@@ -88,9 +80,9 @@ fn compute() -> u64 {
         Some(&mut gx),
         None,
     );
-    hash(&mut h, &gp);
-    hash(&mut h, &gx);
-    h
+    h.f32s(&gp);
+    h.f32s(&gx);
+    h.finish()
 }
 
 #[cfg(test)]

@@ -157,20 +157,83 @@ pub fn add_proximal(theta: &[f32], anchor: &[f32], coef: f64, grad: &mut [f32]) 
     coef * f64::from(sq_distance(theta, anchor))
 }
 
-/// The parameter fingerprint: FNV-1a over the little-endian bytes of every value of
-/// `vectors`, in order. Equal for bit-identical parameters, and the same however the values
-/// are split into vectors; what run summaries print so two runs can be compared at a glance.
-pub fn fingerprint(vectors: &[&[f32]]) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for v in vectors {
-        for x in v.iter() {
-            for b in x.to_bits().to_le_bytes() {
-                h ^= u64::from(b);
-                h = h.wrapping_mul(0x0000_0100_0000_01b3);
-            }
+/// The one definition of a fingerprint of numbers: 64-bit FNV-1a over the little-endian
+/// bytes of every value fed to it, in order. Equal for bit-identical inputs (`0.0` and `-0.0`
+/// differ, every NaN payload counts) and the same however the values are split between calls,
+/// so it is what run summaries print to compare two runs at a glance: [`fingerprint`] for
+/// parameter vectors, and for anything with more parts (a meta-learner's theta with its
+/// normaliser's `f64` statistics, a build's kernel results) the parts fed one after another.
+///
+/// ```
+/// use metarl_nn::params::{Fingerprint, fingerprint};
+/// let mut h = Fingerprint::new();
+/// h.f32s(&[1.0, 2.0]).f32s(&[3.0]);
+/// assert_eq!(h.finish(), fingerprint(&[&[1.0, 2.0, 3.0]]));
+/// ```
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Fingerprint(u64);
+
+impl Fingerprint {
+    /// FNV-1a's offset basis: the fingerprint of no bytes at all.
+    const OFFSET_BASIS: u64 = 0xcbf2_9ce4_8422_2325;
+    /// FNV's 64-bit prime.
+    const PRIME: u64 = 0x0000_0100_0000_01b3;
+
+    /// A fingerprint of nothing yet.
+    pub fn new() -> Self {
+        Fingerprint(Self::OFFSET_BASIS)
+    }
+
+    #[inline]
+    fn bytes<const N: usize>(&mut self, bytes: [u8; N]) {
+        for b in bytes {
+            self.0 ^= u64::from(b);
+            self.0 = self.0.wrapping_mul(Self::PRIME);
         }
     }
-    h
+
+    /// Feeds the 4 bytes of each value's bit pattern.
+    pub fn f32s(&mut self, xs: &[f32]) -> &mut Self {
+        for x in xs {
+            self.bytes(x.to_bits().to_le_bytes());
+        }
+        self
+    }
+
+    /// Feeds the 8 bytes of each value's bit pattern.
+    pub fn f64s(&mut self, xs: &[f64]) -> &mut Self {
+        for x in xs {
+            self.bytes(x.to_bits().to_le_bytes());
+        }
+        self
+    }
+
+    /// Feeds the 8 bytes of `x`.
+    pub fn u64(&mut self, x: u64) -> &mut Self {
+        self.bytes(x.to_le_bytes());
+        self
+    }
+
+    /// The hash of everything fed so far.
+    pub fn finish(&self) -> u64 {
+        self.0
+    }
+}
+
+impl Default for Fingerprint {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// The parameter fingerprint of `vectors` (a [`Fingerprint`] fed each vector in order):
+/// what every learner's `fingerprint` returns.
+pub fn fingerprint(vectors: &[&[f32]]) -> u64 {
+    let mut h = Fingerprint::new();
+    for v in vectors {
+        h.f32s(v);
+    }
+    h.finish()
 }
 
 #[cfg(test)]
@@ -186,6 +249,25 @@ mod tests {
         assert_ne!(whole, fingerprint(&[&[1.0, 3.0, 2.0]]));
         // FNV-1a's offset basis for no bytes at all.
         assert_eq!(fingerprint(&[]), 0xcbf2_9ce4_8422_2325);
+    }
+
+    #[test]
+    fn the_fingerprint_is_fnv1a_over_little_endian_bytes() {
+        // FNV-1a's published test vector: the single byte 'a'.
+        let mut h = Fingerprint::new();
+        h.bytes([b'a']);
+        assert_eq!(h.finish(), 0xaf63_dc4c_8601_ec8c);
+        // A value is its bytes, least significant first, whatever its type.
+        let x = 1.5f64;
+        let (mut a, mut b) = (Fingerprint::new(), Fingerprint::new());
+        a.f64s(&[x]);
+        b.u64(x.to_bits());
+        assert_eq!(a, b);
+        let mut c = Fingerprint::new();
+        c.f32s(&[f32::from_bits(0x0403_0201)]);
+        let mut d = Fingerprint::new();
+        d.bytes([1u8, 2, 3, 4]);
+        assert_eq!(c, d);
     }
 
     #[test]
