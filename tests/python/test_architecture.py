@@ -125,10 +125,10 @@ def test_no_module_depends_on_itself_through_others():
 
 
 #: Functions outside tests longer than this many lines count as long (docs/architecture.md,
-#: "Known debts").
+#: "Invariants": there are none).
 LONG_FUNCTION = 80
-#: How many long functions there may be; only ever lowered.
-LONG_FUNCTIONS_AT_MOST = 9
+#: How many long functions there may be: none since issue 18 split the last of them.
+LONG_FUNCTIONS_AT_MOST = 0
 
 
 def long_functions(path: pathlib.Path) -> list[tuple[int, str]]:

@@ -313,15 +313,21 @@ fn frame_schedule(episodes: u64, frames: u64) -> Vec<u64> {
     at
 }
 
+impl LearnOptions {
+    /// Tries the picture paths before any learning: a bad `--gif`/`--png` must not cost a run.
+    fn check_outputs(&self) -> Result<()> {
+        for (path, flag) in [(&self.gif, "--gif"), (&self.png, "--png")] {
+            if let Some(p) = path {
+                metarl_core::io::check_writable(p, flag)?;
+            }
+        }
+        Ok(())
+    }
+}
+
 /// Trains a tabular learner on a resolved config and writes its run folder.
 pub fn learn(resolved: &Resolved, opts: &LearnOptions) -> Result<LearnSummary> {
-    // Before any learning: a bad --gif/--png path must not cost the run.
-    if let Some(p) = &opts.gif {
-        metarl_core::io::check_writable(p, "--gif")?;
-    }
-    if let Some(p) = &opts.png {
-        metarl_core::io::check_writable(p, "--png")?;
-    }
+    opts.check_outputs()?;
     let cfg = &resolved.config;
     let world = &resolved.world;
     let judge = Judge::new(world);
