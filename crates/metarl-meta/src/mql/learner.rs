@@ -1308,9 +1308,12 @@ fn evaluate_nets(
     seed: u64,
     max_steps: usize,
 ) -> Result<EvalStats> {
-    if episodes == 0 {
-        return Err(Error::invalid("episodes", 0, "at least 1"));
-    }
+    metarl_core::limits::in_range(
+        "episodes",
+        episodes as u64,
+        1,
+        metarl_core::limits::MAX_EPISODES,
+    )?;
     let shape = nets.shape;
     let mut history = History::new(shape);
     let mut obs = vec![0.0f32; shape.obs_dim];

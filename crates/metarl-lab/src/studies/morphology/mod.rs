@@ -266,7 +266,12 @@ impl Validate for MorphologyConfig {
         validate::seeds("--seeds", &self.seeds)?;
         at_least("total_steps", self.total_steps, 1)?;
         at_least("eval_every", self.eval_every, 1)?;
-        at_least("eval_episodes", self.eval_episodes as u64, 1)?;
+        metarl_core::limits::in_range(
+            "eval_episodes",
+            self.eval_episodes as u64,
+            1,
+            metarl_core::limits::MAX_EPISODES,
+        )?;
         at_least("max_episode_steps", self.max_episode_steps as u64, 1)?;
         if self.zero_shot() && self.mtppo.task_id {
             return Err(Error::invalid(
