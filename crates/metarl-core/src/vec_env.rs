@@ -366,8 +366,15 @@ impl<E: Env> VecEnv<E> {
             }
         }
         // Every action is checked before any copy moves: a bad one (NaN, out of range) is
-        // refused with the batch untouched, so stepping can go on as with a single env.
-        for i in 0..n {
+        // refused with the batch untouched, so stepping can go on as with a single env. One
+        // pass over the whole batch first (this sits in every step of the fastest envs); the
+        // per-copy check only runs to name the culprit.
+        let all_fine = match (&self.action_space, actions) {
+            (Space::Discrete { n }, Actions::Discrete(a)) => a.iter().all(|&i| i < *n),
+            (_, Actions::Continuous(a)) => a.iter().all(|x| x.is_finite()),
+            _ => false,
+        };
+        for i in (0..n).filter(|_| !all_fine) {
             let action = match actions {
                 Actions::Discrete(a) => ActionRef::Discrete(a[i]),
                 Actions::Continuous(a) => ActionRef::Continuous(&a[i * ad..(i + 1) * ad]),
