@@ -71,17 +71,6 @@ pub fn hidden(key: &str, widths: &[usize], may_be_empty: bool, example: &str) ->
     ))
 }
 
-/// Reserves room for `n` more items in `v`, or says which buffer could not get the memory
-/// (instead of aborting the process as a failed `Vec` allocation does).
-pub fn reserve<T>(v: &mut Vec<T>, n: usize, what: &str) -> Result<()> {
-    v.try_reserve_exact(n).map_err(|_| {
-        Error::Other(format!(
-            "not enough memory for {what}: {n} items of {} bytes",
-            std::mem::size_of::<T>()
-        ))
-    })
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -111,8 +100,5 @@ mod tests {
                 "{e}"
             );
         }
-        let mut v: Vec<u64> = Vec::new();
-        let e = reserve(&mut v, usize::MAX / 4, "the test buffer").unwrap_err();
-        assert!(e.to_string().contains("the test buffer"), "{e}");
     }
 }

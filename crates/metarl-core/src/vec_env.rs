@@ -374,13 +374,15 @@ impl<E: Env> VecEnv<E> {
             (_, Actions::Continuous(a)) => a.iter().all(|x| x.is_finite()),
             _ => false,
         };
-        for i in (0..n).filter(|_| !all_fine) {
-            let action = match actions {
-                Actions::Discrete(a) => ActionRef::Discrete(a[i]),
-                Actions::Continuous(a) => ActionRef::Continuous(&a[i * ad..(i + 1) * ad]),
-            };
-            check_action(&self.action_space, action)
-                .map_err(|e| prefix_error(e, &format!("environment copy {i} (step)")))?;
+        if !all_fine {
+            for i in 0..n {
+                let action = match actions {
+                    Actions::Discrete(a) => ActionRef::Discrete(a[i]),
+                    Actions::Continuous(a) => ActionRef::Continuous(&a[i * ad..(i + 1) * ad]),
+                };
+                check_action(&self.action_space, action)
+                    .map_err(|e| prefix_error(e, &format!("environment copy {i} (step)")))?;
+            }
         }
         let d = self.obs_dim;
         let f = move |i: usize, lane: &mut Lane<'_, E>| -> Result<()> {

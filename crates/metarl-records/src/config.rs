@@ -164,20 +164,20 @@ fn merge(
             | (Value::Array(_), Value::Array(_)) => *slot = v.clone(),
             // `1e6` for an integer key is a million; `1e30` or `1.5` is refused, never
             // saturated or rounded (an `as` cast would turn 1e30 into i64::MAX silently).
-            (Value::Integer(_), Value::Float(f)) if whole_i64(*f).is_some() => {
-                *slot = Value::Integer(whole_i64(*f).unwrap_or_default())
-            }
-            (Value::Integer(_), Value::Float(f)) => {
-                return Err(Error::invalid(
-                    format!("{key} (in {source})"),
-                    show(v),
-                    if f.is_finite() && f.fract() == 0.0 {
-                        "an integer from -2^63 to 2^63 - 1".to_string()
-                    } else {
-                        "an integer".to_string()
-                    },
-                ));
-            }
+            (Value::Integer(_), Value::Float(f)) => match whole_i64(*f) {
+                Some(i) => *slot = Value::Integer(i),
+                None => {
+                    return Err(Error::invalid(
+                        format!("{key} (in {source})"),
+                        show(v),
+                        if f.is_finite() && f.fract() == 0.0 {
+                            "an integer from -2^63 to 2^63 - 1"
+                        } else {
+                            "an integer"
+                        },
+                    ));
+                }
+            },
             (b, o) => {
                 return Err(Error::invalid(
                     format!("{key} (in {source})"),

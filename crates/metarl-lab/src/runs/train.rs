@@ -552,7 +552,11 @@ pub fn resume_with_envs(
     } else {
         None
     };
-    if let Some(done) = finished_summary(&run)? {
+    let finished = match ck {
+        Some(_) => finished_summary(&run)?,
+        None => None,
+    };
+    if let Some(done) = finished {
         // A finished run stays as it is: no new TensorBoard folder, no rewritten summary.
         if !opts.quiet {
             eprintln!(
@@ -582,10 +586,11 @@ pub fn resume_with_envs(
     run_loop(&run, config, ck, opts, make)
 }
 
-/// The summary of a run that completed and still has the checkpoint it completed with.
+/// The summary of a run that completed, if `summary.json` says so (asked only of a run that
+/// still has its checkpoint).
 fn finished_summary(run: &RunDir) -> Result<Option<TrainSummary>> {
     let path = run.file("summary.json");
-    if !path.exists() || !run.file(CHECKPOINT).exists() {
+    if !path.exists() {
         return Ok(None);
     }
     let text = metarl_core::io::read_to_string(&path)?;
