@@ -20,6 +20,16 @@ pub enum Actions<'a> {
     Continuous(&'a [f32]),
 }
 
+impl<'a> Actions<'a> {
+    /// Copy `i`'s action, for an action dimension `ad` (ignored for discrete batches).
+    fn copy(self, i: usize, ad: usize) -> ActionRef<'a> {
+        match self {
+            Actions::Discrete(a) => ActionRef::Discrete(a[i]),
+            Actions::Continuous(a) => ActionRef::Continuous(&a[i * ad..(i + 1) * ad]),
+        }
+    }
+}
+
 /// An owned batch of actions, one row per copy or sample: what a policy returns and what
 /// rollout buffers store. [`ActionBatch::as_actions`] lends it to [`VecEnv::step`].
 #[derive(Clone, Debug, PartialEq)]
@@ -346,6 +356,45 @@ impl<E: Env> VecEnv<E> {
                     .into(),
             ));
         }
+        self.check_batch(actions)?;
+        let ad = self.act_dim;
+        let d = self.obs_dim;
+        let f = move |i: usize, lane: &mut Lane<'_, E>| -> Result<()> {
+            let info = lane.env.step(actions.copy(i, ad), lane.obs)?;
+            let s = &mut *lane.slot;
+            s.reward = info.reward;
+            s.terminated = info.terminated;
+            s.truncated = info.truncated;
+            s.success = info.success;
+            s.tracker.ret += info.reward;
+            s.tracker.len += 1;
+            s.tracker.success |= info.success;
+            s.has_final = info.done();
+            if info.done() {
+                lane.final_obs.copy_from_slice(lane.obs);
+                s.finished = Some(EpisodeStats {
+                    env: i,
+                    episode_return: s.tracker.ret,
+                    length: s.tracker.len,
+                    success: s.tracker.success,
+                    truncated: info.truncated && !info.terminated,
+                });
+                s.tracker = Tracker::default();
+                lane.env.reset(None, lane.obs)?;
+            }
+            Ok(())
+        };
+        self.dispatch(d, &f);
+        let r = self.gather("step");
+        if r.is_err() {
+            self.needs_reset = true;
+        }
+        r
+    }
+
+    /// Refuses a batch of the wrong length or kind, or with any bad action, before any copy
+    /// moves.
+    fn check_batch(&self, actions: Actions<'_>) -> Result<()> {
         let n = self.envs.len();
         let ad = self.act_dim;
         match (&self.action_space, actions) {
@@ -376,50 +425,11 @@ impl<E: Env> VecEnv<E> {
         };
         if !all_fine {
             for i in 0..n {
-                let action = match actions {
-                    Actions::Discrete(a) => ActionRef::Discrete(a[i]),
-                    Actions::Continuous(a) => ActionRef::Continuous(&a[i * ad..(i + 1) * ad]),
-                };
-                check_action(&self.action_space, action)
+                check_action(&self.action_space, actions.copy(i, ad))
                     .map_err(|e| prefix_error(e, &format!("environment copy {i} (step)")))?;
             }
         }
-        let d = self.obs_dim;
-        let f = move |i: usize, lane: &mut Lane<'_, E>| -> Result<()> {
-            let action = match actions {
-                Actions::Discrete(a) => ActionRef::Discrete(a[i]),
-                Actions::Continuous(a) => ActionRef::Continuous(&a[i * ad..(i + 1) * ad]),
-            };
-            let info = lane.env.step(action, lane.obs)?;
-            let s = &mut *lane.slot;
-            s.reward = info.reward;
-            s.terminated = info.terminated;
-            s.truncated = info.truncated;
-            s.success = info.success;
-            s.tracker.ret += info.reward;
-            s.tracker.len += 1;
-            s.tracker.success |= info.success;
-            s.has_final = info.done();
-            if info.done() {
-                lane.final_obs.copy_from_slice(lane.obs);
-                s.finished = Some(EpisodeStats {
-                    env: i,
-                    episode_return: s.tracker.ret,
-                    length: s.tracker.len,
-                    success: s.tracker.success,
-                    truncated: info.truncated && !info.terminated,
-                });
-                s.tracker = Tracker::default();
-                lane.env.reset(None, lane.obs)?;
-            }
-            Ok(())
-        };
-        self.dispatch(d, &f);
-        let r = self.gather("step");
-        if r.is_err() {
-            self.needs_reset = true;
-        }
-        r
+        Ok(())
     }
 
     /// Observations of all copies, `[num_envs * obs_dim]`, row-major.
