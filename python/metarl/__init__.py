@@ -13,6 +13,10 @@
   study, to play on the study's leg-scaled body (``make_env()``) by hand;
   ``metarl.study_status(study_dir)`` says where each cell stands and
   ``metarl.study_figure(png, [study_dir, ...])`` draws the seed's figure, also mid-run.
+- ``metarl.PPO("MlpPolicy", env, n_steps=256)``, ``metarl.DQN``, ``metarl.TD3``:
+  Stable-Baselines3-style models (``learn``, ``predict``, ``save``, ``load``) on metarl's
+  learners and run folders, also on Gymnasium environments written in Python
+  (:mod:`metarl.algorithms`).
 - ``metarl.meta``: meta-training with the inner loops on a Ray cluster
   (``executor = "ray"``), ``resume`` of an interrupted run, and ``run_job`` for Ray workers.
 
@@ -32,12 +36,16 @@ import gymnasium as gym
 import numpy as np
 
 from . import _core
+from .algorithms import DQN, PPO, TD3
 from .envs import GYM_IDS, MetarlEnv, gym_id
 from .vector import MetarlVectorEnv
 
 __version__ = _core.__version__
 __all__ = [
     "CellPolicy",
+    "DQN",
+    "PPO",
+    "TD3",
     "GYM_IDS",
     "MetarlEnv",
     "MetarlVectorEnv",

@@ -149,6 +149,14 @@ pub trait Learner: std::any::Any + Send {
         max_steps: usize,
     ) -> Result<EvalStats>;
 
+    /// Makes the learner's schedules span a run of `iterations` iterations (PPO's
+    /// learning-rate annealing, from the update counter where it stands); learners whose
+    /// schedules do not depend on the run's length keep them. What a run extended beyond its
+    /// planned length calls (Python's `learn` called again).
+    fn set_horizon(&mut self, iterations: u64) {
+        let _ = iterations;
+    }
+
     /// Writes the learner's whole state into `ck` under its [`Algo::name`].
     fn save(&self, ck: &mut Checkpoint) -> Result<()>;
 

@@ -11,7 +11,10 @@
 //!   task's body), and [`jobs::PyExecutor`], an [`metarl_meta::Executor`] that hands a batch
 //!   of jobs to a Python callable (the Ray executor);
 //! - [`runs`]: `train` for every learner and study the CLI offers, dispatched by name,
-//!   resuming meta-training runs (`resume_meta`), and loading run folders back.
+//!   resuming meta-training runs (`resume_meta`), and loading run folders back;
+//! - [`model`]: the SB3-style models' `learn` (new runs and more steps of old ones, with a
+//!   per-iteration callback), saved model files and untrained learners; [`pyenv::PythonEnv`]
+//!   steps a Gymnasium environment written in Python from Rust.
 //!
 //! Errors keep the CLI's messages: usage errors (bad values, unknown keys, invalid actions)
 //! become `ValueError`, wrong Python types `TypeError`, anything else `RuntimeError`; a Rust
@@ -22,6 +25,8 @@ use pyo3::prelude::*;
 mod convert;
 mod envs;
 mod jobs;
+mod model;
+mod pyenv;
 mod runs;
 
 /// The module object `metarl._core`.
@@ -51,5 +56,9 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(runs::run_kind, m)?)?;
     m.add_function(wrap_pyfunction!(runs::resume, m)?)?;
     m.add_function(wrap_pyfunction!(runs::derive_seed, m)?)?;
+    m.add_function(wrap_pyfunction!(model::learn, m)?)?;
+    m.add_function(wrap_pyfunction!(model::adopt_model, m)?)?;
+    m.add_function(wrap_pyfunction!(model::model_policy, m)?)?;
+    m.add_function(wrap_pyfunction!(model::fresh_policy, m)?)?;
     Ok(())
 }

@@ -41,7 +41,8 @@ pub fn study_names() -> Vec<&'static str> {
     STUDIES.to_vec()
 }
 
-fn layers(config: &Bound<'_, PyAny>, set: Vec<String>) -> PyResult<Vec<Layer>> {
+/// Config layers from a dict or a TOML path, then `set` (`key=value`) on top.
+pub(crate) fn layers(config: &Bound<'_, PyAny>, set: Vec<String>) -> PyResult<Vec<Layer>> {
     let mut out = Vec::new();
     if let Ok(d) = config.cast::<PyDict>() {
         out.push(Layer {
@@ -305,6 +306,25 @@ pub struct PyPolicy {
     policy: Mutex<RunPolicy>,
     run_dir: PathBuf,
     config_json: String,
+    /// Observation and action spaces as `metarl_core::Space` JSON.
+    spaces_json: (String, String),
+}
+
+impl PyPolicy {
+    /// The policy of a run of `config` whose folder is `run_dir`.
+    pub(crate) fn from_parts(
+        policy: RunPolicy,
+        run_dir: PathBuf,
+        config: &lab_train::TrainConfig,
+    ) -> PyResult<Self> {
+        let (obs, act) = config.spaces().py()?;
+        Ok(PyPolicy {
+            policy: Mutex::new(policy),
+            run_dir,
+            config_json: json(config).py()?,
+            spaces_json: (json(&obs).py()?, json(&act).py()?),
+        })
+    }
 }
 
 #[pymethods]
@@ -324,6 +344,20 @@ impl PyPolicy {
     #[getter]
     fn config(&self) -> String {
         self.config_json.clone()
+    }
+
+    /// The observation and action spaces, as `metarl_core::Space` JSON.
+    fn spaces(&self) -> (String, String) {
+        self.spaces_json.clone()
+    }
+
+    /// Environment steps the learner has trained on.
+    #[getter]
+    fn steps_done(&self) -> u64 {
+        self.policy
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .steps_done()
     }
 
     /// Evaluates the deterministic policy as `metarl eval` does; returns the statistics as
@@ -376,11 +410,7 @@ pub fn load_run<'py>(py: Python<'py>, run_dir: PathBuf) -> PyResult<(String, Bou
     }
     if dir.join(lab_train::CHECKPOINT).is_file() {
         let (cfg, policy) = py.detach(|| lab_train::load_policy(dir)).py()?;
-        let policy = PyPolicy {
-            policy: Mutex::new(policy),
-            run_dir: dir.to_path_buf(),
-            config_json: json(&cfg).py()?,
-        };
+        let policy = PyPolicy::from_parts(policy, dir.to_path_buf(), &cfg)?;
         return Ok((
             "train".into(),
             Py::new(py, policy)?.into_bound(py).into_any(),

@@ -80,6 +80,10 @@ impl Learner for Ppo {
         Ppo::evaluate(self, env, episodes, seed, max_steps)
     }
 
+    fn set_horizon(&mut self, iterations: u64) {
+        self.anneal_over(iterations);
+    }
+
     fn save(&self, ck: &mut Checkpoint) -> Result<()> {
         Ppo::save(self, ck, Algo::Ppo.name())
     }

@@ -3,4 +3,5 @@
 
 pub mod gridworld;
 pub mod meta_train;
+pub mod model;
 pub mod train;

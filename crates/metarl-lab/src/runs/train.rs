@@ -28,7 +28,7 @@ use metarl_algos::td3::{Td3, Td3Config};
 use metarl_core::validate::{Validate, at_least};
 use metarl_core::vec_env::ActionBatch;
 use metarl_core::vec_env::{VecEnv, VecEnvSnapshot};
-use metarl_core::{Env, Error, Result, derive_seed};
+use metarl_core::{Env, Error, Result, Space, derive_seed};
 use metarl_envs::registry;
 use metarl_nn::Checkpoint;
 use metarl_records::config::{Layer, resolve};
@@ -48,6 +48,8 @@ pub const CHECKPOINT: &str = "checkpoint.safetensors";
 pub const RECENT_WINDOW: usize = 20;
 /// Seed stream of the final evaluation: `derive_seed(seed, [STREAM_EVAL])`.
 const STREAM_EVAL: u64 = 7;
+/// The `[env]` key that marks a Python environment (see [`TrainConfig::is_python_env`]).
+pub const PYTHON_ENV: &str = "python";
 /// Default `steps_per_iteration` of DQN and TD3.
 pub const OFF_POLICY_STEPS_PER_ITERATION: u64 = 1_000;
 
@@ -123,7 +125,7 @@ impl Validate for TrainConfig {
         at_least("threads", self.threads as u64, 1)?;
         at_least("checkpoint_every", self.checkpoint_every, 1)?;
         let name = self.env_name()?;
-        let env = registry::make(name, &self.env_options())?;
+        let (_, actions) = self.spaces()?;
         self.validate_algo()?;
         if self.algo.steps_one_env() {
             if self.num_envs != 1 {
@@ -139,8 +141,7 @@ impl Validate for TrainConfig {
                 1,
             )?;
         }
-        let actions = env.action_space();
-        if !self.algo.fits(actions) {
+        if !self.algo.fits(&actions) {
             return Err(Error::invalid(
                 "env.name",
                 name,
@@ -261,9 +262,46 @@ impl TrainConfig {
         (self.total_steps / self.steps_per_iteration()).max(1)
     }
 
-    /// Builds one copy of the environment.
+    /// Builds one copy of the environment. A run on a Python environment (`env.python`)
+    /// steps only where that object lives: its error says so.
     pub fn make_env(&self) -> Result<Box<dyn Env>> {
+        if self.is_python_env() {
+            return Err(Error::Usage(format!(
+                "this run trained on the Python environment `{}`, which only Python can step: \
+                 continue or evaluate it from Python (metarl.{}.load(path, env=...))",
+                self.env_name()?,
+                self.algo.name().to_uppercase()
+            )));
+        }
         registry::make(self.env_name()?, &self.env_options())
+    }
+
+    /// Whether the run's environment is a Python object (`env.python = true`: a Gymnasium
+    /// environment the learner steps by calling back into Python), whose spaces the `[env]`
+    /// table records as `observation_space` and `action_space`.
+    pub fn is_python_env(&self) -> bool {
+        self.env.get(PYTHON_ENV) == Some(&toml::Value::Boolean(true))
+    }
+
+    /// The observation and action spaces of the run's environment: a registry environment's
+    /// own, or those a Python environment's `[env]` table records.
+    pub fn spaces(&self) -> Result<(Space, Space)> {
+        if !self.is_python_env() {
+            let env = registry::make(self.env_name()?, &self.env_options())?;
+            return Ok((env.observation_space().clone(), env.action_space().clone()));
+        }
+        let space = |key: &str| -> Result<Space> {
+            let v = self.env.get(key).cloned().ok_or_else(|| {
+                Error::invalid(
+                    format!("env.{key}"),
+                    "(missing)",
+                    "the Python environment's space",
+                )
+            })?;
+            v.try_into()
+                .map_err(|e| Error::invalid(format!("env.{key}"), e, "a Box or Discrete space"))
+        };
+        Ok((space("observation_space")?, space("action_space")?))
     }
 }
 
@@ -493,8 +531,8 @@ impl Metrics {
 
 /// Progress kept with the checkpoint besides the learner and the environments.
 #[derive(Clone, Debug, Default, Serialize, Deserialize)]
-struct RunState {
-    iteration: u64,
+pub(crate) struct RunState {
+    pub(crate) iteration: u64,
     train_episodes: u64,
     /// Recent episodes: (return bits, success).
     recent: Vec<(u64, bool)>,
@@ -518,11 +556,52 @@ pub fn train_with_envs(
     opts: &RunOptions,
     make: &dyn Fn(usize) -> Result<Box<dyn Env>>,
 ) -> Result<TrainSummary> {
+    train_observed(config, opts, make, None)
+}
+
+/// [`train_with_envs`] that reports every iteration to `observer`, which may stop the run
+/// (see [`Observer`]).
+pub fn train_observed(
+    config: &TrainConfig,
+    opts: &RunOptions,
+    make: &dyn Fn(usize) -> Result<Box<dyn Env>>,
+    observer: Option<&mut Observer<'_>>,
+) -> Result<TrainSummary> {
     let study = format!("{}-{}", config.algo, config.env_name().unwrap_or("env"));
     let run = RunDir::create(&opts.runs_root, &study, opts.out.as_deref())?;
     run.write_config(config)?;
-    run_loop(&run, config, None, opts, make)
+    run_loop(&run, config, None, opts, make, observer)
 }
+
+/// What a run shows whoever drives it after each iteration: the iteration's `metrics.csv`
+/// row under its column names.
+#[derive(Clone, Copy, Debug)]
+pub struct IterationReport<'a> {
+    /// The `metrics.csv` columns ([`Learner::columns`]).
+    pub columns: &'a [&'static str],
+    /// The row just logged (`global_step` and `iteration` first).
+    pub row: &'a [f64],
+    /// Iterations of the whole run.
+    pub iterations: u64,
+    /// The run folder.
+    pub run_dir: &'a Path,
+}
+
+/// Whether a run goes on after an iteration.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Flow {
+    /// Go on.
+    Continue,
+    /// Stop here: the run writes a checkpoint at this iteration (so it continues from
+    /// exactly here) and ends incomplete, as an interrupted run does.
+    Stop,
+}
+
+/// Called after each iteration, once its row is logged and any scheduled checkpoint is
+/// written (Python's `learn(callback=...)`). An error ends the run at once and is returned;
+/// the folder then resumes from its last checkpoint, as after a kill. Watching never changes
+/// what is learned.
+pub type Observer<'a> = dyn FnMut(&IterationReport<'_>) -> Result<Flow> + 'a;
 
 /// Continues the run in `run_dir` from its checkpoint (or from the start if it has none yet).
 /// `threads` may differ from the original run's; nothing else may.
@@ -542,6 +621,17 @@ pub fn resume_with_envs(
     config: &TrainConfig,
     opts: &RunOptions,
     make: &dyn Fn(usize) -> Result<Box<dyn Env>>,
+) -> Result<TrainSummary> {
+    resume_observed(run_dir, config, opts, make, None)
+}
+
+/// [`resume_with_envs`] that reports every iteration to `observer` (see [`Observer`]).
+pub fn resume_observed(
+    run_dir: &Path,
+    config: &TrainConfig,
+    opts: &RunOptions,
+    make: &dyn Fn(usize) -> Result<Box<dyn Env>>,
+    observer: Option<&mut Observer<'_>>,
 ) -> Result<TrainSummary> {
     let run = RunDir::open_exclusive(run_dir)?;
     let ck_path = run.file(CHECKPOINT);
@@ -583,7 +673,7 @@ pub fn resume_with_envs(
     }
     // Without a checkpoint the run was interrupted before its first one: starting over loses
     // nothing, because the same seeds recompute the same steps.
-    run_loop(&run, config, ck, opts, make)
+    run_loop(&run, config, ck, opts, make, observer)
 }
 
 /// The summary of a run that completed, if `summary.json` says so (asked only of a run that
@@ -616,10 +706,13 @@ fn hex(x: u64) -> String {
     format!("{x:016x}")
 }
 
-/// A new learner for `config`'s run on `vec` (PPO anneals its learning rate over
-/// `iterations`).
-fn new_learner(config: &TrainConfig, vec: &VecEnv, iterations: u64) -> Result<Box<dyn Learner>> {
-    let (obs, act) = (vec.observation_space(), vec.action_space());
+/// A new learner for `config`'s run on environments with these spaces (PPO anneals its
+/// learning rate over `iterations`).
+pub(crate) fn new_learner(
+    config: &TrainConfig,
+    (obs, act): (&Space, &Space),
+    iterations: u64,
+) -> Result<Box<dyn Learner>> {
     let missing = || Error::Usage(format!("no [{}] section", config.algo));
     Ok(match config.algo {
         Algo::Ppo => {
@@ -645,15 +738,26 @@ fn save_checkpoint(
     state: &RunState,
     config: &TrainConfig,
 ) -> Result<()> {
+    checkpoint_of(learner, &vec.snapshot()?, state, config)?.save(&run.file(CHECKPOINT))
+}
+
+/// The checkpoint of a run: the learner, its environments' snapshot, the run's progress and
+/// its config (but for `threads`).
+pub(crate) fn checkpoint_of(
+    learner: &dyn Learner,
+    envs: &VecEnvSnapshot,
+    state: &RunState,
+    config: &TrainConfig,
+) -> Result<Checkpoint> {
     let mut ck = Checkpoint::new();
     learner.save(&mut ck)?;
-    ck.set_json("vec_env", &vec.snapshot()?)?;
+    ck.set_json("vec_env", envs)?;
     ck.set_json("run", state)?;
     ck.set_meta(
         "config",
         metarl_records::config::to_toml_string(&strip_threads(config))?,
     );
-    ck.save(&run.file(CHECKPOINT))
+    Ok(ck)
 }
 
 /// The config with `threads` fixed, for comparing a checkpoint's config with a resumed one
@@ -787,11 +891,18 @@ fn run_loop(
     ck: Option<Checkpoint>,
     opts: &RunOptions,
     make: &dyn Fn(usize) -> Result<Box<dyn Env>>,
+    mut observer: Option<&mut Observer<'_>>,
 ) -> Result<TrainSummary> {
     let mut vec = build_vec(config, make)?;
     let iterations = config.iterations();
     let (mut learner, mut state) = match &ck {
-        None => (new_learner(config, &vec, iterations)?, RunState::default()),
+        None => {
+            let spaces = (vec.observation_space(), vec.action_space());
+            (
+                new_learner(config, spaces, iterations)?,
+                RunState::default(),
+            )
+        }
         Some(ck) => resume_learner(run, config, ck, &mut vec)?,
     };
     let mut metrics = Metrics::open(
@@ -802,9 +913,10 @@ fn run_loop(
     let mut recent = Recent::restore(&state);
     let bar = progress::bar(iterations, config.algo.name(), opts.quiet);
     bar.set_position(state.iteration);
-    let started = Instant::now();
-    let wall_before = state.wall_seconds;
-    let mut complete = state.iteration >= iterations;
+    let clock = Clock {
+        started: Instant::now(),
+        before: state.wall_seconds,
+    };
     while state.iteration < iterations {
         if opts.stop_after.is_some_and(|s| state.iteration >= s) {
             break;
@@ -812,20 +924,84 @@ fn run_loop(
         let row = iterate(learner.as_mut(), &mut vec, config, &mut state, &mut recent)?;
         metrics.log(&row)?;
         bar.set_position(state.iteration);
-        if state.iteration % config.checkpoint_every == 0 || state.iteration == iterations {
-            state.recent = recent.saved();
-            state.wall_seconds = wall_before + started.elapsed().as_secs_f64();
-            save_checkpoint(run, learner.as_ref(), &vec, &state, config)?;
+        let due = state.iteration % config.checkpoint_every == 0 || state.iteration == iterations;
+        let sitting = Sitting {
+            run,
+            config,
+            learner: learner.as_ref(),
+            vec: &vec,
+            recent: &recent,
+            clock: &clock,
+        };
+        if due {
+            sitting.checkpoint(&mut state)?;
         }
-        complete = state.iteration >= iterations;
+        if let Some(obs) = observer.as_deref_mut() {
+            let report = IterationReport {
+                columns: learner.columns(),
+                row: &row,
+                iterations,
+                run_dir: &run.path,
+            };
+            if obs(&report)? == Flow::Stop {
+                if !due {
+                    sitting.checkpoint(&mut state)?;
+                }
+                break;
+            }
+        }
     }
     bar.finish_and_clear();
+    finish(run, config, learner.as_mut(), &state, &recent, &clock, make)
+}
+
+/// When this sitting of a run started, and the wall time of the sittings before it.
+struct Clock {
+    started: Instant,
+    before: f64,
+}
+
+impl Clock {
+    fn wall_seconds(&self) -> f64 {
+        self.before + self.started.elapsed().as_secs_f64()
+    }
+}
+
+/// What a checkpoint written mid-run is made of.
+struct Sitting<'a> {
+    run: &'a RunDir,
+    config: &'a TrainConfig,
+    learner: &'a dyn Learner,
+    vec: &'a VecEnv,
+    recent: &'a Recent,
+    clock: &'a Clock,
+}
+
+impl Sitting<'_> {
+    fn checkpoint(&self, state: &mut RunState) -> Result<()> {
+        state.recent = self.recent.saved();
+        state.wall_seconds = self.clock.wall_seconds();
+        save_checkpoint(self.run, self.learner, self.vec, state, self.config)
+    }
+}
+
+/// The end of a sitting: the final evaluation and `summary.json` if the run is complete.
+fn finish(
+    run: &RunDir,
+    config: &TrainConfig,
+    learner: &mut dyn Learner,
+    state: &RunState,
+    recent: &Recent,
+    clock: &Clock,
+    make: &dyn Fn(usize) -> Result<Box<dyn Env>>,
+) -> Result<TrainSummary> {
+    let complete = state.iteration >= config.iterations();
     let eval = if complete && config.eval_episodes > 0 {
-        Some(final_eval(learner.as_mut(), config, make)?)
+        Some(final_eval(learner, config, make)?)
     } else {
         None
     };
-    let wall = wall_before + started.elapsed().as_secs_f64();
+    let wall = clock.wall_seconds();
     let summary = TrainSummary {
         algo: config.algo,
         env: config.env_name()?.to_string(),
@@ -864,7 +1040,7 @@ fn open_checkpoint(run_dir: &Path) -> Result<(TrainConfig, Checkpoint)> {
 /// The deterministic policy of a run folder's checkpoint, whichever learner trained it: PPO's
 /// mean action clipped into the box (or its most likely class), TD3's actor, DQN's greedy
 /// action. What `env ... rollout`, `env reach render` and Python's `load_run` play.
-pub struct RunPolicy(Box<dyn Learner>);
+pub struct RunPolicy(pub(crate) Box<dyn Learner>);
 
 impl RunPolicy {
     /// The learner that trained it: `ppo`, `dqn` or `td3`.
@@ -887,6 +1063,11 @@ impl RunPolicy {
     /// Fingerprint of the learner's parameters (as `metarl train` prints it).
     pub fn fingerprint(&self) -> u64 {
         self.0.fingerprint()
+    }
+
+    /// Environment steps the learner has trained on.
+    pub fn steps_done(&self) -> u64 {
+        self.0.steps_done()
     }
 }
 
