@@ -214,6 +214,12 @@ class BaseAlgorithm:
         for sb3, key in self.TOP_LEVEL.items():
             if sb3 in hyperparameters:
                 config[key] = _number(sb3, hyperparameters[sb3], int)
+        if self._py_env is not None and config.get("num_envs", 1) != 1:
+            raise ValueError(
+                f"invalid value for `n_envs`: {config['num_envs']} (allowed: 1 with a Python "
+                "environment instance, which is one environment; metarl's own environments, "
+                "given by name, take any n_envs)"
+            )
         config[self.ALGO] = section
         self._config = config
         #: The run folder of the last ``learn`` (``None`` before the first).

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 import metarl
+from conftest import run
 
 # PPO on metarl's cart-pole, small enough for seconds: 128-step rollouts in 2 minibatches.
 PPO_HP = dict(n_steps=128, batch_size=64, n_epochs=4, learning_rate=1e-3, seed=3)
@@ -119,6 +120,18 @@ def test_callback_exception_propagates_and_the_run_resumes(tmp_path):
     assert resumed.summary["params_fingerprint"] == fingerprint(full)
 
 
+def test_the_cli_resumes_and_evaluates_a_model_run(metarl_bin, tmp_path):
+    stopped = metarl.PPO("MlpPolicy", "cartpole", runs=tmp_path, **PPO_HP)
+    stopped.learn(1024, callback=lambda m: m["iteration"] < 3)
+    p = run(metarl_bin, "train", "--resume", str(stopped.run_dir), cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    summary = json.loads((stopped.run_dir / "summary.json").read_text())
+    full = metarl.PPO("MlpPolicy", "cartpole", runs=tmp_path, **PPO_HP).learn(1024)
+    assert summary["params_fingerprint"] == fingerprint(full)
+    p = run(metarl_bin, "eval", "--run", str(stopped.run_dir), "--episodes", "2", cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+
+
 def test_save_load_round_trip_and_predict_shapes(tmp_path):
     ppo = metarl.PPO("MlpPolicy", "cartpole", runs=tmp_path, **PPO_HP).learn(512)
     obs = np.stack([metarl.make("cartpole").reset(seed=s)[0] for s in range(6)])
@@ -227,6 +240,8 @@ def test_ppo_trains_on_a_python_env_and_its_exceptions_propagate(tmp_path):
     stopped.learn(256, callback=lambda m: False)
     with pytest.raises(ValueError, match="Python environment `Corridor`"):
         metarl.resume(stopped.run_dir)
+    with pytest.raises(ValueError, match="n_envs"):
+        metarl.PPO("MlpPolicy", Corridor(), n_envs=2)
     with pytest.raises(RuntimeError, match="corridor broke at step 7"):
         metarl.PPO("MlpPolicy", Corridor(fail_at=7), runs=tmp_path, n_steps=64, batch_size=64).learn(128)
 
