@@ -398,11 +398,7 @@ class BaseAlgorithm:
             raise TypeError(f"load: unexpected arguments {sorted(kwargs)} (accepted: env, verbose, runs)")
         python_env = bool(config["env"].get("python", False))
         if python_env:
-            if env is None:
-                probe = None
-            else:
-                probe = env if isinstance(env, gym.Env) else gym.make(env)
-            model.env, model._py_env = probe, probe
+            model.env = model._py_env = None
         else:
             model._py_env = None
             env_opts = {k: v for k, v in config["env"].items() if k != "name"}
@@ -419,11 +415,31 @@ class BaseAlgorithm:
         model.action_space = space_from_json(act_space)
         if isinstance(model.action_space, gym.spaces.Discrete) and model._action_start:
             model.action_space = gym.spaces.Discrete(int(model.action_space.n), start=model._action_start)
+        if python_env and env is not None:
+            model.set_env(env)
         return model
 
     def get_env(self) -> Any:
         """The environment the model trains on."""
         return self.env
+
+    def set_env(self, env: Any) -> None:
+        """Trains on ``env`` from the next ``learn`` on: a model of a Python environment
+        takes another instance with the same spaces (a model loaded without one needs this
+        to learn); a model of a metarl environment keeps its own, recorded in its config."""
+        if not self._config["env"].get("python", False):
+            raise ValueError(
+                f"set_env: this model trains on metarl's `{self._config['env']['name']}` natively; "
+                "make a new model for another environment"
+            )
+        env = gym.make(env) if isinstance(env, str) else env
+        if not isinstance(env, gym.Env):
+            raise TypeError(f"invalid type for `env`: {type(env).__name__} (allowed: a gymnasium.Env)")
+        for what in ("observation_space", "action_space"):
+            mine, theirs = getattr(self, what), getattr(env, what)
+            if getattr(mine, "shape", None) != getattr(theirs, "shape", None) or getattr(mine, "n", None) != getattr(theirs, "n", None):
+                raise ValueError(f"set_env: the environment's {what} is {theirs}; the model's is {mine}")
+        self.env = self._py_env = env
 
 
 def _policy_kwargs(kw: dict[str, Any]) -> dict[str, Any]:

@@ -233,8 +233,17 @@ def test_ppo_trains_on_a_python_env_and_its_exceptions_propagate(tmp_path):
     config = (model.run_dir / "config.toml").read_text()
     assert "python = true" in config and "Corridor" in config
     # Saved with its spaces; loads without the env for predicting.
-    loaded = metarl.PPO.load(model.save(tmp_path / "corridor"))
+    saved = model.save(tmp_path / "corridor")
+    loaded = metarl.PPO.load(saved)
     assert loaded.predict(np.array([0.5]))[0] == model.predict(np.array([0.5]))[0]
+    assert loaded.action_space == gym.spaces.Discrete(2, start=-1)
+    with pytest.raises(ValueError, match="only Python can step"):
+        loaded.learn(128)
+    # With the environment given back, it learns on (in a new run folder).
+    on = metarl.PPO.load(saved, env=Corridor())
+    assert on.learn(128).num_timesteps == 4096 + 128
+    with pytest.raises(ValueError, match="observation_space"):
+        on.set_env(gym.make("CartPole-v1"))
     # The CLI's resume cannot step a Python env and says so (a stopped run: it has to step).
     stopped = metarl.PPO("MlpPolicy", Corridor(), runs=tmp_path, n_steps=64, batch_size=64)
     stopped.learn(256, callback=lambda m: False)
