@@ -42,6 +42,9 @@ COMMON = (
     "seed", "verbose", "tensorboard_log", "policy_kwargs", "device", "runs", "checkpoint_every",
     "eval_episodes", "env_kwargs",
 )
+#: Seed stream of ``predict(deterministic=False)``: ``derive_seed(seed, [PREDICT_STREAM, k])``
+#: for the model's ``k``-th such call (training's streams are the learners' own).
+PREDICT_STREAM = 1_000
 #: File suffix of saved models (SB3 appends ``.zip`` the same way).
 SUFFIX = ".safetensors"
 
@@ -335,9 +338,12 @@ class BaseAlgorithm:
         deterministic: bool = False,
     ) -> tuple[np.ndarray, Any]:
         """The policy's actions for one observation or a batch (leading axis), and the
-        recurrent state (``None``: metarl's policies are MLPs). Always the deterministic
-        action (PPO's clipped mean or most likely class, DQN's greedy action, TD3's actor),
-        whatever ``deterministic`` says: metarl's learners sample only inside training."""
+        recurrent state (``None``: metarl's policies are MLPs). ``deterministic=True``: PPO's
+        clipped mean or most likely class, DQN's greedy action, TD3's actor. ``False`` (SB3's
+        default): the learner's exploring actions at its current step (PPO samples its policy,
+        DQN is epsilon-greedy, TD3 adds its exploration noise), drawn from a stream derived
+        from the model's seed and a count of such calls, so a seeded model's sequence of
+        predictions repeats."""
         obs = np.asarray(observation, dtype=np.float32)
         shape = self.observation_space.shape
         single = obs.shape == tuple(shape)
@@ -346,7 +352,13 @@ class BaseAlgorithm:
                 f"invalid observation shape {obs.shape} (allowed: {tuple(shape)} for one observation "
                 f"or (n, {', '.join(map(str, shape))}) for a batch)"
             )
-        out = self._handle.act(np.ascontiguousarray(obs, dtype="<f4").tobytes())
+        raw = np.ascontiguousarray(obs, dtype="<f4").tobytes()
+        if deterministic:
+            out = self._handle.act(raw)
+        else:
+            self._sampled = getattr(self, "_sampled", 0) + 1
+            stream = _core.derive_seed(int(self.seed or 0), [PREDICT_STREAM, self._sampled])
+            out = self._handle.act_sampled(raw, stream)
         if isinstance(out, bytes):
             a = np.frombuffer(out, dtype="<f4").astype(np.float32).reshape((-1,) + self.action_space.shape)
         else:

@@ -135,15 +135,15 @@ def test_the_cli_resumes_and_evaluates_a_model_run(metarl_bin, tmp_path):
 def test_save_load_round_trip_and_predict_shapes(tmp_path):
     ppo = metarl.PPO("MlpPolicy", "cartpole", runs=tmp_path, **PPO_HP).learn(512)
     obs = np.stack([metarl.make("cartpole").reset(seed=s)[0] for s in range(6)])
-    a1, state = ppo.predict(obs[0])
+    a1, state = ppo.predict(obs[0], deterministic=True)
     assert state is None and np.shape(a1) == () and ppo.action_space.contains(int(a1))
-    batch, _ = ppo.predict(obs)
+    batch, _ = ppo.predict(obs, deterministic=True)
     assert batch.shape == (6,) and batch[0] == a1
     path = ppo.save(tmp_path / "cartpole-ppo")
     assert path.name == "cartpole-ppo.safetensors"
     loaded = metarl.PPO.load(path)
     assert loaded.num_timesteps == 512
-    np.testing.assert_array_equal(loaded.predict(obs)[0], batch)
+    np.testing.assert_array_equal(loaded.predict(obs, deterministic=True)[0], batch)
     # Continuing the loaded model (in a new run folder) equals continuing the original.
     loaded.learn(256)
     ppo.learn(256)
@@ -157,14 +157,35 @@ def test_save_load_round_trip_and_predict_shapes(tmp_path):
         batch_size=32, steps_per_iteration=200, policy_kwargs=dict(net_arch=[32, 32]),
     ).learn(400)
     p_obs = np.stack([metarl.make("pendulum").reset(seed=s)[0] for s in range(4)])
-    single, _ = td3.predict(p_obs[0])
-    many, _ = td3.predict(p_obs)
+    single, _ = td3.predict(p_obs[0], deterministic=True)
+    many, _ = td3.predict(p_obs, deterministic=True)
     assert single.shape == (1,) and many.shape == (4, 1)
     assert np.all(np.abs(many) <= 2.0)
     again = metarl.TD3.load(td3.save(tmp_path / "td3"))
-    np.testing.assert_array_equal(again.predict(p_obs)[0], many)
+    np.testing.assert_array_equal(again.predict(p_obs, deterministic=True)[0], many)
     with pytest.raises(ValueError, match="observation shape"):
         td3.predict(np.zeros(5, dtype=np.float32))
+
+
+def test_predict_samples_unless_deterministic(tmp_path):
+    obs = metarl.make("cartpole").reset(seed=0)[0]
+    ppo = metarl.PPO("MlpPolicy", "cartpole", runs=tmp_path, seed=4)
+    greedy = {int(ppo.predict(obs, deterministic=True)[0]) for _ in range(50)}
+    sampled = [int(ppo.predict(obs)[0]) for _ in range(200)]
+    # Untrained: logits near 0, so both actions come up about equally often.
+    assert len(greedy) == 1 and 60 < sum(sampled) < 140, sum(sampled)
+    # A seeded model's predictions repeat.
+    again = metarl.PPO("MlpPolicy", "cartpole", runs=tmp_path, seed=4)
+    assert [int(again.predict(obs)[0]) for _ in range(200)] == sampled
+    # TD3 before learning_starts explores uniformly in the box; DQN at epsilon 1 too.
+    td3 = metarl.TD3("MlpPolicy", "pendulum", runs=tmp_path, seed=1)
+    p_obs = np.stack([metarl.make("pendulum").reset(seed=0)[0]] * 400)
+    a = td3.predict(p_obs)[0]
+    assert a.shape == (400, 1) and a.min() < -1.5 and a.max() > 1.5 and np.all(np.abs(a) <= 2)
+    assert np.ptp(td3.predict(p_obs, deterministic=True)[0]) == 0
+    dqn = metarl.DQN("MlpPolicy", "cartpole", runs=tmp_path, seed=1)
+    picks = dqn.predict(np.stack([obs] * 400))[0]
+    assert 140 < picks.sum() < 260
 
 
 def test_bad_hyperparameters_name_the_setting(tmp_path):
@@ -235,7 +256,7 @@ def test_ppo_trains_on_a_python_env_and_its_exceptions_propagate(tmp_path):
     # Saved with its spaces; loads without the env for predicting.
     saved = model.save(tmp_path / "corridor")
     loaded = metarl.PPO.load(saved)
-    assert loaded.predict(np.array([0.5]))[0] == model.predict(np.array([0.5]))[0]
+    assert loaded.predict(np.array([0.5]), deterministic=True)[0] == model.predict(np.array([0.5]), deterministic=True)[0]
     assert loaded.action_space == gym.spaces.Discrete(2, start=-1)
     with pytest.raises(ValueError, match="only Python can step"):
         loaded.learn(128)

@@ -10,7 +10,7 @@
 use crate::eval::EvalStats;
 use metarl_core::vec_env::ActionBatch;
 use metarl_core::vec_env::VecEnv;
-use metarl_core::{Env, Error, Result, Space};
+use metarl_core::{Env, Error, Result, Rng, Space};
 use metarl_nn::Checkpoint;
 use serde::{Deserialize, Serialize};
 
@@ -138,6 +138,12 @@ pub trait Learner: std::any::Any + Send {
     /// Deterministic actions for `obs` (`rows * obs_dim`, raw observations as the env gives
     /// them; a learner that normalises applies its statistics without updating them).
     fn act(&mut self, obs: &[f32]) -> Result<ActionBatch>;
+
+    /// Exploring actions for `obs` (as [`Learner::act`] takes them), drawn from `rng` as the
+    /// learner explores in training at its current step: PPO samples its policy, DQN is
+    /// epsilon-greedy at its current epsilon, TD3 adds its exploration noise to the actor
+    /// (uniform in the box before `learning_starts`). Python's `predict(deterministic=False)`.
+    fn act_sampled(&mut self, obs: &[f32], rng: &mut Rng) -> Result<ActionBatch>;
 
     /// Evaluates the deterministic policy for `episodes` episodes (episode `e` reset with
     /// `derive_seed(seed, [e])`), each cut at `max_steps`.

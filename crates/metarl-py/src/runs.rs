@@ -340,6 +340,23 @@ impl PyPolicy {
         })
     }
 
+    /// Exploring actions for `rows` observations (as `act` returns them), drawn from the
+    /// stream `seed` as the learner explores in training (SB3's `deterministic=False`).
+    fn act_sampled<'py>(
+        &self,
+        py: Python<'py>,
+        obs: &[u8],
+        seed: u64,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        let o = f32_from(obs, "observations")?;
+        let mut rng = metarl_core::rng_from(seed);
+        let mut policy = self.policy.lock().unwrap_or_else(|p| p.into_inner());
+        Ok(match policy.act_sampled(&o, &mut rng).py()? {
+            ActionBatch::Continuous(v) => PyBytes::new(py, &f32_bytes(&v)).into_any(),
+            ActionBatch::Discrete(v) => v.into_pyobject(py)?.into_any(),
+        })
+    }
+
     /// The run's resolved config, as JSON.
     #[getter]
     fn config(&self) -> String {

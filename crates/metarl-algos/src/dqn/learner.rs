@@ -5,9 +5,10 @@ use super::Dqn;
 use crate::eval::EvalStats;
 use crate::learner::{Algo, FinishedEpisode, Iteration, Learner, episode_means, mean_of};
 use crate::offpolicy::collect_steps;
+use metarl_core::rng::{below, unit_f64};
 use metarl_core::vec_env::ActionBatch;
 use metarl_core::vec_env::VecEnv;
-use metarl_core::{Env, Result};
+use metarl_core::{Env, Result, Rng};
 use metarl_nn::Checkpoint;
 
 /// `metrics.csv` columns of DQN runs (update statistics are means over the iteration's
@@ -56,6 +57,23 @@ impl Learner for Dqn {
 
     fn act(&mut self, obs: &[f32]) -> Result<ActionBatch> {
         Ok(ActionBatch::Discrete(self.greedy_actions(obs)?))
+    }
+
+    fn act_sampled(&mut self, obs: &[f32], rng: &mut Rng) -> Result<ActionBatch> {
+        let greedy = self.greedy_actions(obs)?;
+        let (eps, n) = (self.epsilon(), self.n_actions);
+        Ok(ActionBatch::Discrete(
+            greedy
+                .into_iter()
+                .map(|g| {
+                    if unit_f64(rng) < eps {
+                        below(rng, n)
+                    } else {
+                        g
+                    }
+                })
+                .collect(),
+        ))
     }
 
     fn evaluate(

@@ -6,7 +6,8 @@ use crate::eval::EvalStats;
 use crate::learner::{Algo, FinishedEpisode, Iteration, Learner, episode_means};
 use metarl_core::vec_env::ActionBatch;
 use metarl_core::vec_env::VecEnv;
-use metarl_core::{Env, Result};
+use metarl_core::{Env, Result, Rng};
+use metarl_nn::ActionHead;
 use metarl_nn::Checkpoint;
 
 /// `metrics.csv` columns of PPO runs.
@@ -68,6 +69,30 @@ impl Learner for Ppo {
 
     fn act(&mut self, obs: &[f32]) -> Result<ActionBatch> {
         self.act_deterministic(obs)
+    }
+
+    fn act_sampled(&mut self, obs: &[f32], rng: &mut Rng) -> Result<ActionBatch> {
+        // The deterministic path checks the batch's length and values.
+        self.act_deterministic(obs)?;
+        let mut o = vec![0.0f32; obs.len()];
+        self.normalize_into(obs, &mut o);
+        let net = self.policy.net();
+        let (net_params, log_std) = self.params.policy.split_at(net.num_params());
+        let out = net.forward(net_params, &o, &mut self.scratch.ws_p);
+        Ok(match self.policy.head() {
+            ActionHead::Gaussian(g) => {
+                let mut a = vec![0.0; out.len()];
+                g.sample(out, log_std, rng, &mut a);
+                let mut clipped = vec![0.0; a.len()];
+                self.bounds.clip_into(&a, &mut clipped);
+                ActionBatch::Continuous(clipped)
+            }
+            ActionHead::Categorical(c) => {
+                let mut a = vec![0; out.len() / c.classes()];
+                c.sample(out, rng, &mut a);
+                ActionBatch::Discrete(a)
+            }
+        })
     }
 
     fn evaluate(

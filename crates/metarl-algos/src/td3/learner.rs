@@ -5,10 +5,13 @@ use super::{CriticStats, Td3};
 use crate::eval::EvalStats;
 use crate::learner::{Algo, FinishedEpisode, Iteration, Learner, episode_means, mean_of};
 use crate::offpolicy::collect_steps;
+use metarl_core::rng::unit_f64;
 use metarl_core::vec_env::ActionBatch;
 use metarl_core::vec_env::VecEnv;
-use metarl_core::{Env, Result};
+use metarl_core::{Env, Result, Rng};
 use metarl_nn::Checkpoint;
+use rand::Rng as _;
+use rand_distr::StandardNormal;
 
 /// `metrics.csv` columns of TD3 runs (means over the iteration's updates; `actor_loss` over
 /// its actor updates; empty before learning starts).
@@ -62,6 +65,28 @@ impl Learner for Td3 {
 
     fn act(&mut self, obs: &[f32]) -> Result<ActionBatch> {
         Ok(ActionBatch::Continuous(self.act_deterministic(obs)?))
+    }
+
+    fn act_sampled(&mut self, obs: &[f32], rng: &mut Rng) -> Result<ActionBatch> {
+        let mut a = self.act_deterministic(obs)?;
+        let warm = self.counters().global_step < self.config().learning_starts;
+        let sigma = self.config().exploration_noise as f32;
+        let (low, high, scale) = (
+            self.agent.action_low(),
+            self.agent.action_high(),
+            self.agent.action_scale(),
+        );
+        for row in a.chunks_exact_mut(low.len()) {
+            for (j, x) in row.iter_mut().enumerate() {
+                *x = if warm {
+                    low[j] + (high[j] - low[j]) * unit_f64(rng) as f32
+                } else {
+                    let eps: f32 = rng.sample(StandardNormal);
+                    (*x + eps * sigma * scale[j]).clamp(low[j], high[j])
+                };
+            }
+        }
+        Ok(ActionBatch::Continuous(a))
     }
 
     fn evaluate(

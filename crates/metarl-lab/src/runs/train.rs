@@ -1054,6 +1054,12 @@ impl RunPolicy {
         self.0.act(obs)
     }
 
+    /// Exploring actions for `obs`, drawn from `rng` as the learner explores in training
+    /// ([`Learner::act_sampled`]: PPO's sampled policy, DQN's epsilon-greedy, TD3's noise).
+    pub fn act_sampled(&mut self, obs: &[f32], rng: &mut metarl_core::Rng) -> Result<ActionBatch> {
+        self.0.act_sampled(obs, rng)
+    }
+
     /// The PPO learner, if PPO trained the run (its parameters and statistics).
     pub fn ppo(&self) -> Option<&Ppo> {
         let any: &dyn std::any::Any = self.0.as_ref();
