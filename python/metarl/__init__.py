@@ -32,7 +32,7 @@ import gymnasium as gym
 import numpy as np
 
 from . import _core
-from .envs import GYM_IDS, MetarlEnv, gym_id
+from .envs import GYM_IDS, MetarlEnv, default_max_episode_steps, gym_id
 from .vector import MetarlVectorEnv
 
 __version__ = _core.__version__
@@ -85,10 +85,12 @@ def _register() -> None:
             continue
         gym.register(
             id=env_id,
-            entry_point="metarl.envs:MetarlEnv",
+            entry_point="metarl.envs:make_registered",
             vector_entry_point="metarl.vector:MetarlVectorEnv",
             kwargs={"name": name},
-            # The environments enforce their own episode limits (and report `truncated`);
+            # `make` enforces it with Gymnasium's TimeLimit (the Rust env then has none of its
+            # own, see make_registered); `make_vec` hands it to the Rust copies.
+            max_episode_steps=default_max_episode_steps(name),
             # Gymnasium's checker wrappers stay off so errors keep metarl's messages.
             disable_env_checker=True,
             order_enforce=False,

@@ -169,13 +169,26 @@ def discrete_action(action: Any, n: int) -> int:
     return int(arr)
 
 
+#: The episode limit the Rust side of a ``gymnasium.make`` env runs with: none in practice
+#: (2^63 - 1, the largest TOML integer), because Gymnasium's ``TimeLimit`` wrapper, which
+#: ``make`` adds with the registered or the given ``max_episode_steps``, is then the limit.
+NO_LIMIT = 2**63 - 1
+
+
 class MetarlEnv(gym.Env):
     """A metarl registry environment as a ``gymnasium.Env``.
 
     ``MetarlEnv("half-cheetah", leg_scale=1.4, max_episode_steps=500)``: the first argument is
     the registry name; keyword options are the environment's ``[env]`` config keys (as in a
     config file) or one task option (``leg_scale``, ``goal``, ``target_velocity``,
-    ``direction``, ``task``). The environment enforces its own time limit (``truncated``).
+    ``direction``, ``task``). The environment enforces its own time limit (``truncated``),
+    the built-in one or ``max_episode_steps``.
+
+    Seeding follows Gymnasium: ``reset(seed=s)`` reseeds the Rust environment's stream with
+    ``s`` (the same bits every time), ``reset()`` continues it, and the first ``reset()`` of
+    a fresh environment without a seed draws one from ``np_random`` (entropy, as Gymnasium
+    seeds a fresh env). Environments pickle and ``copy.deepcopy`` with their mid-episode
+    Rust state: the copy steps to the same bits as the original.
     """
 
     #: ``rgb_array`` frames are drawn in Rust (``metarl_draw::render``, the pictures of the
@@ -189,23 +202,37 @@ class MetarlEnv(gym.Env):
         check_render_mode(render_mode)
         options = dict(options)
         task = task_from_options(options)
-        self._env = _core.Env(name, options)
+        self._env: Any = _core.Env(name, options)
         if task is not None:
             self._env.set_task(json.dumps(task))
         self.name = name
+        #: The ``[env]`` options the Rust environment was built with (task options apart).
+        self.options = options
         self.render_mode = render_mode
         self.metadata = {**type(self).metadata, "render_fps": render_fps(name)}
         self.observation_space = space_from_json(self._env.observation_space())
         self.action_space = space_from_json(self._env.action_space())
         self._obs_shape = self.observation_space.shape
-        self.spec_max_episode_steps = self._env.max_episode_steps()
-        self._last_obs: np.ndarray | None = None
+        limit = self._env.max_episode_steps()
+        #: The episode limit the Rust environment enforces itself (``None`` when a
+        #: ``gymnasium.make`` env leaves it to Gymnasium's ``TimeLimit`` wrapper).
+        self.max_episode_steps: int | None = None if limit == NO_LIMIT else limit
+        self._started = False
+
+    def _live(self) -> Any:
+        if self._env is None:
+            raise RuntimeError(
+                f"environment `{self.name}` is closed (build a new one with metarl.make or gymnasium.make)"
+            )
+        return self._env
 
     def _obs(self, b: bytes) -> np.ndarray:
         return np.frombuffer(b, dtype="<f4").astype(np.float32).reshape(self._obs_shape)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        super().reset(seed=seed_value(seed))
+        env = self._live()
+        seed = seed_value(seed)
+        super().reset(seed=seed)
         if options:
             options = dict(options)
             task = task_from_options(options)
@@ -214,19 +241,23 @@ class MetarlEnv(gym.Env):
                     f"unknown reset options {sorted(options)} (allowed: {', '.join(TASK_OPTIONS)})"
                 )
             if task is not None:
-                self._env.set_task(json.dumps(task))
-        obs = self._obs(self._env.reset(seed_value(seed)))
-        self._last_obs = obs
-        return obs, {}
+                env.set_task(json.dumps(task))
+        if seed is None and not self._started:
+            # A fresh env reset without a seed starts from entropy, as Gymnasium's do:
+            # `np_random` seeds itself from the OS on first use. Later unseeded resets
+            # continue the Rust stream.
+            seed = int(self.np_random.integers(0, 2**64, dtype=np.uint64))
+        self._started = True
+        return self._obs(env.reset(seed)), {}
 
     def step(self, action: Any):
+        env = self._live()
         if isinstance(self.action_space, gym.spaces.Discrete):
             a: Any = discrete_action(action, int(self.action_space.n))
         else:
             a = box_action_bytes(action, self.action_space.shape)
-        obs_b, reward, terminated, truncated, info = self._env.step(a)
+        obs_b, reward, terminated, truncated, info = env.step(a)
         obs = self._obs(obs_b)
-        self._last_obs = obs
         if not math.isfinite(reward):
             raise RuntimeError(f"environment `{self.name}` returned a non-finite reward {reward}")
         info["is_success"] = info["success"]
@@ -237,12 +268,12 @@ class MetarlEnv(gym.Env):
         t = task_from_options(dict(task))
         if t is None or len(task) != 1:
             raise ValueError(f"set_task takes exactly one of {', '.join(TASK_OPTIONS)}")
-        self._env.set_task(json.dumps(t))
+        self._live().set_task(json.dumps(t))
 
     @property
     def task(self) -> dict[str, Any]:
         """The task in force, as ``metarl_core::Task`` JSON."""
-        return json.loads(self._env.task())
+        return json.loads(self._live().task())
 
     def render(self):
         """With ``render_mode="rgb_array"``: the current state as a ``(height, width, 3)``
@@ -250,20 +281,47 @@ class MetarlEnv(gym.Env):
         with ``render_mode=None``: ``None``."""
         if self.render_mode is None:
             return None
-        return frame_array(self._env.render())
+        return frame_array(self._live().render())
 
     def close(self) -> None:
-        self._env = _Closed(self.name)
+        """Frees the Rust environment; later calls raise ``RuntimeError``, a second
+        ``close()`` does nothing."""
+        self._env = None
 
-    def __getstate__(self):
-        raise TypeError("MetarlEnv cannot be pickled; build it again with metarl.make(...)")
+    def __getstate__(self) -> dict[str, Any]:
+        # The Rust environment travels as its own saved state (dynamics, random stream, step
+        # count, task: `Env::save_state`), the rest as plain attributes.
+        state = dict(self.__dict__)
+        state["_env"] = bytes(self._live().save_state())
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        state = dict(state)
+        saved = state.pop("_env")
+        env = _core.Env(state["name"], state["options"])
+        env.load_state(saved)
+        self.__dict__.update(state)
+        self._env = env
 
 
-class _Closed:
-    """Stands in for a closed environment: every call says so."""
+def default_max_episode_steps(name: str) -> int | None:
+    """The built-in episode limit of registry env ``name`` with its default options (what
+    ``gymnasium.spec("metarl/<Id>-v0").max_episode_steps`` says)."""
+    return _core.Env(name).max_episode_steps()
 
-    def __init__(self, name: str):
-        self._name = name
 
-    def __getattr__(self, attr: str):
-        raise RuntimeError(f"environment `{self._name}` is closed")
+def make_registered(name: str, render_mode: str | None = None, **options: Any) -> MetarlEnv:
+    """The entry point ``gymnasium.make`` builds ``metarl/<Id>-v0`` with.
+
+    ``make`` wraps the env in Gymnasium's ``TimeLimit`` with the registered
+    ``max_episode_steps`` (the env's built-in limit) or the one it is given, which may lie
+    above the built-in limit. So the Rust environment runs without a limit of its own
+    (:data:`NO_LIMIT`) and the wrapper alone truncates, at exactly that many steps
+    (``max_episode_steps=-1``: no limit at all, as Gymnasium defines it).
+    """
+    options.setdefault("max_episode_steps", NO_LIMIT)
+    return MetarlEnv(name, render_mode=render_mode, **options)
+
+
+# `gymnasium.make` reads the entry point's metadata (render modes) before calling it.
+make_registered.metadata = MetarlEnv.metadata  # type: ignore[attr-defined]

@@ -330,11 +330,29 @@ impl<E: Env> VecEnv<E> {
     /// Resets every copy, copy `i` with the seed `derive_seed(seed, &[i])`. Episodes in
     /// progress are dropped without statistics; finished ones stay drainable.
     pub fn reset(&mut self, seed: u64) -> Result<()> {
+        let seeds: Vec<Option<u64>> = (0..self.envs.len())
+            .map(|i| Some(derive_seed(seed, &[i as u64])))
+            .collect();
+        self.reset_each(&seeds)
+    }
+
+    /// Resets every copy, copy `i` with `seeds[i]` as it is (`None` continues the copy's own
+    /// random stream, as [`Env::reset`] does), so copy `i` starts exactly as one environment
+    /// reset with that seed. Gymnasium's `reset(seed=[...])` of a vector env. Episodes in
+    /// progress are dropped without statistics; finished ones stay drainable.
+    pub fn reset_each(&mut self, seeds: &[Option<u64>]) -> Result<()> {
+        let n = self.envs.len();
+        if seeds.len() != n {
+            return Err(Error::invalid(
+                "seeds",
+                format!("{} seeds", seeds.len()),
+                format!("one seed (or None) for each of the {n} copies"),
+            ));
+        }
         let d = self.obs_dim;
         let f = move |i: usize, lane: &mut Lane<'_, E>| -> Result<()> {
             *lane.slot = Slot::default();
-            lane.env
-                .reset(Some(derive_seed(seed, &[i as u64])), lane.obs)
+            lane.env.reset(seeds[i], lane.obs)
         };
         self.dispatch(d, &f);
         let r = self.gather("reset");
@@ -831,6 +849,31 @@ mod tests {
             assert_eq!(e, e1, "{threads} threads");
         }
         assert!(e1.len() > 10);
+    }
+
+    #[test]
+    fn reset_each_seeds_every_copy_as_one_env_would_be() {
+        let mut v = VecEnv::from_fn(3, 2, |_| Ok(Walk::new(5))).unwrap();
+        v.reset(7).unwrap();
+        let stepped = v.obs_of(2).to_vec();
+        v.reset_each(&[Some(11), Some(derive_seed(7, &[1])), None])
+            .unwrap();
+        let mut lone = Walk::new(5);
+        assert_eq!(v.obs_of(0), lone.reset_owned(Some(11)).unwrap());
+        assert_eq!(
+            v.obs_of(1),
+            lone.reset_owned(Some(derive_seed(7, &[1]))).unwrap()
+        );
+        // `None` continues copy 2's stream: its second draw, not its first.
+        let mut again = Walk::new(5);
+        again.reset_owned(Some(derive_seed(7, &[2]))).unwrap();
+        assert_eq!(v.obs_of(2), again.reset_owned(None).unwrap());
+        assert_ne!(v.obs_of(2), stepped);
+        let e = v.reset_each(&[Some(1)]).unwrap_err().to_string();
+        assert!(
+            e.contains("1 seeds") && e.contains("each of the 3 copies"),
+            "{e}"
+        );
     }
 
     /// A walk whose copy 0 is slow, recording which thread stepped which copy.

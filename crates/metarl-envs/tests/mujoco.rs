@@ -302,13 +302,17 @@ fn save_and_load_resume_bit_for_bit() {
         }
         let saved = e.save_state().unwrap();
         let actions: Vec<_> = (0..40).map(|_| random_action(&mut rng, n)).collect();
-        let go = |e: &mut Locomotion| -> Vec<Vec<f32>> {
-            let mut out = Vec::new();
+        // Observations and rewards: the first reward after a load reads what the last step
+        // left behind (the Ant's torso `xpos`), not only the state the observation shows.
+        let go = |e: &mut Locomotion| -> (Vec<Vec<f32>>, Vec<u64>) {
+            let (mut out, mut rewards) = (Vec::new(), Vec::new());
             for a in &actions {
-                out.push(e.step_owned(ActionRef::Continuous(a)).unwrap().obs);
+                let s = e.step_owned(ActionRef::Continuous(a)).unwrap();
+                out.push(s.obs);
+                rewards.push(s.info.reward.to_bits());
             }
             out.push(e.reset_owned(None).unwrap());
-            out
+            (out, rewards)
         };
         let first = go(&mut e);
         // A fresh environment (default task) picks up the task and the state from the bytes.

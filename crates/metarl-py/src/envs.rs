@@ -311,6 +311,39 @@ impl PyVecEnv {
         Ok(PyBytes::new(py, &obs.py()?))
     }
 
+    /// Resets copy `i` with `seeds[i]` exactly (`None`: continue its own stream), one seed
+    /// per copy (Gymnasium's `reset(seed=[...])`); returns all observations.
+    fn reset_each<'py>(
+        &self,
+        py: Python<'py>,
+        seeds: Vec<Option<u64>>,
+    ) -> PyResult<Bound<'py, PyBytes>> {
+        let obs = py.detach(|| -> metarl_core::Result<Vec<u8>> {
+            let mut env = lock(&self.env);
+            env.reset_each(&seeds)?;
+            Ok(f32_bytes(env.obs()))
+        });
+        Ok(PyBytes::new(py, &obs.py()?))
+    }
+
+    /// Everything needed to continue the batch exactly where it is (every copy's saved state,
+    /// observations, running episode totals), as JSON ([`VecEnv::snapshot`]); for pickling.
+    fn snapshot(&self) -> PyResult<String> {
+        let snap = lock(&self.env).snapshot().py()?;
+        serde_json::to_string(&snap)
+            .map_err(|e| PyValueError::new_err(format!("VecEnv snapshot JSON: {e}")))
+    }
+
+    /// Restores a [`PyVecEnv::snapshot`] into a batch built with the same name, options and
+    /// number of copies; returns the observations it holds.
+    fn restore<'py>(&self, py: Python<'py>, snapshot: &str) -> PyResult<Bound<'py, PyBytes>> {
+        let snap: metarl_core::vec_env::VecEnvSnapshot = serde_json::from_str(snapshot)
+            .map_err(|e| PyValueError::new_err(format!("not a metarl VecEnv snapshot: {e}")))?;
+        let mut env = lock(&self.env);
+        env.restore(&snap).py()?;
+        Ok(PyBytes::new(py, &f32_bytes(env.obs())))
+    }
+
     /// Switches copy `i` (or every copy, for `None`) to a task given as JSON.
     #[pyo3(signature = (task_json, index=None))]
     fn set_task(&self, task_json: &str, index: Option<usize>) -> PyResult<()> {

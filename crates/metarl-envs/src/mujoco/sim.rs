@@ -212,6 +212,13 @@ pub struct SimState {
     pub warmstart: Vec<u64>,
     /// `time` as IEEE bits.
     pub time: u64,
+    /// Every body's `xpos` as IEEE bits, as the last step left it. `mj_step` computes body
+    /// positions before it integrates, so after a step they lag `qpos` by one substep, and
+    /// the next step's reward reads them (the Ant's forward progress starts from the torso's
+    /// `xpos`); `forward` on load would compute fresh ones, so they are restored as saved.
+    /// Empty in states saved before this field existed (then `forward`'s values stand).
+    #[serde(default)]
+    pub xpos: Vec<u64>,
 }
 
 impl Sim {
@@ -289,6 +296,13 @@ impl Sim {
             qvel: bits(self.data.qvel()),
             warmstart: bits(self.data.qacc_warmstart()),
             time: self.data.time().to_bits(),
+            xpos: self
+                .data
+                .xpos()
+                .iter()
+                .flatten()
+                .map(|x| x.to_bits())
+                .collect(),
         }
     }
 
@@ -313,6 +327,22 @@ impl Sim {
         self.data
             .qacc_warmstart_mut()
             .copy_from_slice(&f(&s.warmstart));
+        let bodies = self.data.xpos().len();
+        if s.xpos.len() == 3 * bodies {
+            for (p, b) in self.data.xpos_mut().iter_mut().zip(s.xpos.chunks_exact(3)) {
+                *p = [
+                    f64::from_bits(b[0]),
+                    f64::from_bits(b[1]),
+                    f64::from_bits(b[2]),
+                ];
+            }
+        } else if !s.xpos.is_empty() {
+            return Err(Error::Usage(format!(
+                "saved state of `{env}` has {} xpos values, expected {}",
+                s.xpos.len(),
+                3 * bodies
+            )));
+        }
         self.warnings = self.warning_counts();
         Ok(())
     }
