@@ -111,7 +111,7 @@ class MetarlVectorEnv(VectorEnv):
                 raise ValueError(f"unknown reset options {sorted(options)} (allowed: {', '.join(TASK_OPTIONS)})")
             if task is not None:
                 env.set_task(json.dumps(task), None)
-        if isinstance(seed, (list, tuple)):
+        if isinstance(seed, (list, tuple, np.ndarray)):
             seeds = self._seeds(seed)
             if not self._started:
                 # Copies a fresh batch resets without a seed start from entropy.

@@ -76,6 +76,10 @@ def test_seeded_resets_are_exactly_the_rust_env_seeded_resets(name):
         assert np.array_equal(env.reset(seed=s)[0], ref)
 
 
+def obs_of(*seeds):
+    return np.stack([metarl.make("cartpole").reset(seed=s)[0] for s in seeds])
+
+
 def test_vector_env_seeds_per_copy_from_a_list_an_int_or_entropy():
     v = metarl.make_vec("cartpole", num_envs=3)
     obs, _ = v.reset(seed=[5, 6, 2**64 - 1])
@@ -93,6 +97,7 @@ def test_vector_env_seeds_per_copy_from_a_list_an_int_or_entropy():
         assert np.array_equal(again[i], e.reset()[0])
     mixed, _ = v.reset(seed=[None, 8, None])
     assert np.array_equal(mixed[1], metarl.make("cartpole").reset(seed=8)[0])
+    assert np.array_equal(v.reset(seed=np.array([5, 6, 7], dtype=np.uint64))[0][:2], obs_of(5, 6))
     # Fresh batches reset without a seed start from entropy.
     a, b = (metarl.make_vec("cartpole", num_envs=2).reset()[0] for _ in range(2))
     assert not np.array_equal(a, b)

@@ -62,7 +62,7 @@ def test_gymnasium_make_with_leg_scale():
         o0 = default.step(z)[0]
     # Longer legs stand the torso higher: the bodies settle differently.
     assert not np.allclose(o0, o1)
-    # The environment's own options pass through too.
+    # gym.make's own max_episode_steps (Gymnasium's TimeLimit) truncates too.
     short = gym.make("metarl/Reach-v0", max_episode_steps=3)
     short.reset(seed=0)
     flags = [short.step(np.zeros(3))[3] for _ in range(3)]
