@@ -31,7 +31,7 @@ import gymnasium as gym
 import numpy as np
 
 from . import _core
-from .envs import GYM_IDS, MetarlEnv, space_from_json
+from .envs import GYM_IDS, NO_LIMIT, MetarlEnv, space_from_json
 
 #: Values of ``policy`` (metarl's learners have one network family: MLPs).
 POLICIES = ("MlpPolicy",)
@@ -510,8 +510,11 @@ def _resolve_env(env: Any, env_kwargs: dict[str, Any]) -> tuple[Any, Any, dict[s
     spec = getattr(env, "spec", None)
     if isinstance(env.unwrapped, MetarlEnv) and spec is not None and "name" in (spec.kwargs or {}):
         options = {k: v for k, v in spec.kwargs.items() if k not in ("name", "render_mode")}
-        if spec.max_episode_steps is not None:
-            options.setdefault("max_episode_steps", spec.max_episode_steps)
+        # gymnasium.make enforces the limit with its TimeLimit wrapper around a Rust env
+        # without one; natively, the Rust env enforces the same limit itself.
+        limit = spec.max_episode_steps
+        if limit is not None:
+            options["max_episode_steps"] = NO_LIMIT if limit < 1 else int(limit)
         name = spec.kwargs["name"]
         return MetarlEnv(name, **options), None, {"name": name, **options}
     label = spec.id if spec is not None else type(env.unwrapped).__name__
