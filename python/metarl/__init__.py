@@ -104,7 +104,8 @@ class RunResult:
 
     ``kind`` is ``"train"`` (a learner run), ``"gridworld"``, ``"reach-ppo"`` or
     ``"meta-train"``; ``summary`` is the run's ``summary.json`` as a dict; ``metrics`` the
-    columns of ``metrics.csv`` as numpy arrays (empty values are NaN).
+    columns of ``metrics.csv`` as numpy arrays (``NaN`` cells, and the empty cells of runs
+    written before metarl spelled every missing value ``NaN``, are NaN).
     """
 
     kind: str
@@ -118,8 +119,9 @@ class RunResult:
 
 
 def read_metrics(run_dir: str | os.PathLike) -> dict[str, np.ndarray]:
-    """``metrics.csv`` of a run folder as columns: floats (empty cells are NaN), or strings for a
-    column that holds names (a study's ``method``, ...)."""
+    """``metrics.csv`` of a run folder as columns: floats (``NaN`` cells, and the empty cells
+    of older runs, are NaN), or strings for a column that holds names (a study's ``method``,
+    ...)."""
     path = Path(run_dir) / "metrics.csv"
     if not path.is_file():
         return {}

@@ -56,9 +56,14 @@ def _error_text(e: BaseException) -> str:
 
 
 class RayExecutor:
-    """Runs batches of jobs as Ray tasks (``max_retries`` retries each, whether the worker
-    died or the job raised: configs are validated before any job runs, so a job that fails
-    is either hit by something transient or fails every time and is reported).
+    """Runs batches of jobs as Ray tasks. A job whose worker died (killed, out of memory, a
+    lost node) is retried up to ``max_retries`` times; a job that raised is not retried: jobs
+    are pure functions of their bytes, so an exception in one (a non-finite loss, a bad
+    config that got past validation) would only repeat, and is reported at once.
+
+    Ray workers' output (their prints and Rust's messages on stderr) is forwarded to the
+    driver's terminal by default, so a failing job's messages are seen where the run started;
+    ``log_to_driver=False`` (``metarl meta-train --quiet-workers``) turns that off.
 
     ``RayExecutor(address="HOST:6379")`` connects to a running cluster; with no address and
     no Ray started yet, it starts a local one (``ray.init()``), which it shuts down on
@@ -75,13 +80,15 @@ class RayExecutor:
         self._ray = ray
         self._owns = False
         if not ray.is_initialized():
-            opts = {"include_dashboard": False, "log_to_driver": False}
+            opts = {"include_dashboard": False, "log_to_driver": True}
             opts.update(init_options)
             ray.init(address=address or None, **opts)
             self._owns = True
         self.max_retries = max_retries
+        # `max_retries` counts system failures (a dead worker) only; with `retry_exceptions`
+        # off an exception raised by the job fails it at the first attempt.
         self._task = ray.remote(
-            max_retries=max_retries, retry_exceptions=True, num_cpus=1
+            max_retries=max_retries, retry_exceptions=False, num_cpus=1
         )(_run_job_task)
         self.name = "ray"
         self.batches = 0
@@ -104,10 +111,13 @@ class RayExecutor:
         if first_error is not None:
             i, e = first_error
             done = sum(r is not None for r in results)
+            if isinstance(e, ray.exceptions.RayTaskError):
+                how = "failed on Ray (an error in the job itself: not retried, it would repeat)"
+            else:
+                how = f"failed after {self.max_retries + 1} attempts on Ray"
             raise RuntimeError(
-                f"job {i} ({_core.describe_job(bytes(jobs[i]))}) failed after "
-                f"{self.max_retries + 1} attempts on Ray ({done} of {len(jobs)} jobs of the "
-                f"batch finished): {_error_text(e)}"
+                f"job {i} ({_core.describe_job(bytes(jobs[i]))}) {how} ({done} of {len(jobs)} "
+                f"jobs of the batch finished): {_error_text(e)}"
             )
         return results  # type: ignore[return-value]
 
@@ -256,7 +266,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """``python -m metarl.meta``: the CLI's ``meta-train`` with Ray as the executor."""
     p = argparse.ArgumentParser(prog="python -m metarl.meta", description=__doc__.split("\n\n")[0])
     p.add_argument("--config", help="config file (TOML); default: the quick preset")
-    p.add_argument("--preset", help="quick or smoke")
+    p.add_argument("--preset", help="smoke or quick")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--method", help="reptile, mh-reptile, maml-fo")
     p.add_argument("--seed", type=int)
@@ -267,9 +277,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--out")
     p.add_argument("--runs", default="runs")
     p.add_argument("--quiet", "-q", action="store_true")
+    p.add_argument("--quiet-workers", action="store_true", help="do not forward the Ray workers' output")
     p.add_argument("--format", choices=["text", "json"], default="text")
     p.add_argument("--resume", metavar="RUN_DIR", help="continue this run from its checkpoint")
     a = p.parse_args(argv)
+    ray_init = {"log_to_driver": False} if a.quiet_workers else None
     if a.resume is not None:
         given = [
             flag
@@ -298,6 +310,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 ray_address=a.ray_address,
                 threads=a.threads,
                 quiet=a.quiet,
+                ray_init=ray_init,
             )
         except ValueError as e:
             print(f"error: {e}", file=sys.stderr)
@@ -324,6 +337,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             set=sets,
             executor=a.executor,
             ray_address=a.ray_address,
+            ray_init=ray_init,
         )
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)

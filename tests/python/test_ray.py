@@ -6,6 +6,7 @@ finished iterations were checkpointed."""
 import json
 import os
 import signal
+import subprocess
 import threading
 import time
 
@@ -103,7 +104,9 @@ def test_a_job_that_keeps_failing_fails_the_run_naming_its_task(ray_cluster, tmp
     with pytest.raises(RuntimeError) as e:
         meta.train(cfg, executor="ray", runs=tmp_path, out=tmp_path / "failing")
     msg = str(e.value)
-    assert "failed after 4 attempts on Ray" in msg, msg
+    # An exception in the job is deterministic: it fails at the first attempt, not after
+    # max_retries more.
+    assert "failed on Ray (an error in the job itself: not retried" in msg, msg
     assert "task goal [" in msg and "non-finite" in msg, msg
     run = tmp_path / "failing"
     summary = json.loads((run / "summary.json").read_text())
@@ -147,3 +150,20 @@ def test_a_local_run_resumes_on_either_driver_and_bad_folders_are_named(local_th
     # A damaged file is the CLI's exit code 1 (RuntimeError), naming the file.
     with pytest.raises(RuntimeError, match="checkpoint.safetensors"):
         meta.resume(d)
+
+
+def test_the_cli_hands_over_to_ray_from_any_folder(metarl_bin, ray_cluster, tmp_path):
+    """`metarl meta-train --executor ray` started outside the repository, with neither
+    $METARL_PYTHON nor a virtualenv active, finds the venv of the workspace it was built in
+    (issue 20: it used to fall back to the system python3, which has no metarl)."""
+    env = {k: v for k, v in os.environ.items() if k not in ("METARL_PYTHON", "VIRTUAL_ENV")}
+    address = ray_cluster.get_runtime_context().gcs_address
+    res = subprocess.run(
+        [metarl_bin, "meta-train", "--executor", "ray", "--ray-address", address,
+         "--preset", "smoke", "--iterations", "1", "--format", "json", "-q",
+         "--out", str(tmp_path / "run")],
+        cwd=tmp_path, env=env, capture_output=True, text=True, check=False)
+    assert res.returncode == 0, res.stderr
+    summary = json.loads(res.stdout)
+    assert summary["executor"] == "ray" and summary["complete"] and summary["iterations"] == 1
+    assert (tmp_path / "run" / "checkpoint.safetensors").is_file()

@@ -1,6 +1,7 @@
 //! `metarl bench ...`: throughput figures anyone can compare against other libraries on their
 //! own machine.
 
+use crate::choices::{self, Body, GraspMeta, Preset, name};
 use crate::{Format, print_json};
 use clap::Subcommand;
 use metarl_core::bench::{EnvBenchConfig, bench_env};
@@ -12,12 +13,12 @@ use serde::Serialize;
 pub enum BenchCmd {
     /// Environment steps per second with random actions, N copies over T threads.
     Env {
-        /// Environment name (see `metarl train ppo --help` for the list).
-        #[arg(long)]
+        /// Environment name.
+        #[arg(long, value_parser = crate::choices::env_names())]
         env: String,
         /// Number of environment copies.
-        #[arg(long, default_value_t = 8)]
-        envs: usize,
+        #[arg(long = "num-envs", alias = "envs", default_value_t = 8)]
+        num_envs: usize,
         /// Worker threads.
         #[arg(long, default_value_t = 1)]
         threads: usize,
@@ -37,12 +38,12 @@ pub enum BenchCmd {
     /// MQL meta-training steps per second (env step + TD3 update with GRU contexts) with the
     /// morphology study's settings on a MuJoCo body (needs `--features mujoco`).
     Mql {
-        /// half-cheetah or ant.
-        #[arg(long, default_value = "half-cheetah")]
-        env: String,
-        /// Preset whose MQL settings to use: quick, paper or tiny.
-        #[arg(long, default_value = "quick")]
-        preset: String,
+        /// The body.
+        #[arg(long, value_enum, default_value = "half-cheetah")]
+        env: Body,
+        /// Morphology preset whose MQL settings to use.
+        #[arg(long, value_enum, default_value = "quick")]
+        preset: Preset,
         /// Training steps to time after the burn-in.
         #[arg(long, default_value_t = 2_000)]
         steps: u64,
@@ -53,12 +54,12 @@ pub enum BenchCmd {
     /// Pre-training wall time of one meta-learner with a grasp-reach preset (one seed), to set
     /// beside the report's Table 2; run with --threads 1 and 2 for the parallel speed-up.
     Meta {
-        /// maml, reptile or mh-reptile.
-        #[arg(long)]
-        method: String,
-        /// grasp-reach preset: quick, paper or smoke.
-        #[arg(long, default_value = "paper")]
-        preset: String,
+        /// The meta-learner.
+        #[arg(long, value_enum)]
+        method: GraspMeta,
+        /// grasp-reach preset.
+        #[arg(long, value_enum, default_value = "paper")]
+        preset: Preset,
         /// Executor threads.
         #[arg(long, default_value_t = 1)]
         threads: usize,
@@ -77,9 +78,9 @@ pub enum BenchCmd {
     /// the targets, 256-256, batch 256, 17-D obs, 6-D actions) or infer (policy on 8
     /// observations), single thread.
     Nn {
-        /// ppo, td3, td3-update or infer.
-        #[arg(long)]
-        workload: String,
+        /// The workload.
+        #[arg(long, value_enum)]
+        workload: choices::Workload,
         /// Minimum measuring time in seconds.
         #[arg(long, default_value_t = 3.0)]
         seconds: f64,
@@ -142,14 +143,14 @@ fn steal_seconds() -> Option<f64> {
 }
 
 fn bench_meta(
-    method: &str,
-    preset: &str,
+    method: GraspMeta,
+    preset: Preset,
     threads: usize,
     seed: u64,
     set: &[String],
 ) -> Result<MetaReport> {
     use metarl_lab::studies::grasp::{Method, pretrain};
-    let m = Method::parse_meta(method)?;
+    let m = Method::parse_meta(&name(&method))?;
     let config = crate::study::grasp_config(preset, set, Some(vec![seed]))?;
     let exec = metarl_meta::LocalExecutor::new(threads)
         .map_err(|_| Error::invalid("--threads", threads, "at least 1"))?;
@@ -188,12 +189,12 @@ pub fn run(cmd: BenchCmd) -> Result<()> {
             set,
             format,
         } => {
-            let r = bench_meta(&method, &preset, threads, seed, &set)?;
+            let r = bench_meta(method, preset, threads, seed, &set)?;
             print_meta(&r, format)
         }
         BenchCmd::Env {
             env,
-            envs,
+            num_envs,
             threads,
             steps,
             set,
@@ -201,7 +202,7 @@ pub fn run(cmd: BenchCmd) -> Result<()> {
             format,
         } => {
             let cfg = EnvBenchConfig {
-                envs,
+                envs: num_envs,
                 threads,
                 steps,
                 seed,
@@ -214,12 +215,12 @@ pub fn run(cmd: BenchCmd) -> Result<()> {
             preset,
             steps,
             format,
-        } => crate::morphology::bench(&env, &preset, steps, format),
+        } => crate::morphology::bench(env, preset, steps, format),
         BenchCmd::Nn {
             workload,
             seconds,
             format,
-        } => nn_updates(&workload, seconds, format),
+        } => nn_updates(workload, seconds, format),
     }
 }
 
@@ -297,16 +298,13 @@ fn env_steps(env: &str, cfg: &EnvBenchConfig, set: &[String], format: Format) ->
 }
 
 /// `bench nn`: network updates per second of one workload, beside its target.
-fn nn_updates(workload: &str, seconds: f64, format: Format) -> Result<()> {
+fn nn_updates(workload: choices::Workload, seconds: f64, format: Format) -> Result<()> {
     // td3-update lives with the learner (metarl-algos), the others with the networks.
-    let w: Option<Workload> = if workload == TD3_UPDATE {
-        None
-    } else {
-        Some(
-            workload
-                .parse()
-                .map_err(|_| Error::invalid("workload", workload, "ppo, td3, td3-update, infer"))?,
-        )
+    let w = match workload {
+        choices::Workload::Ppo => Some(Workload::Ppo),
+        choices::Workload::Td3 => Some(Workload::Td3),
+        choices::Workload::Infer => Some(Workload::Infer),
+        choices::Workload::Td3Update => None,
     };
     if !(seconds.is_finite() && seconds > 0.0) {
         return Err(Error::invalid("--seconds", seconds, "a number > 0"));

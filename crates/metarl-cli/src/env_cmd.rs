@@ -13,6 +13,12 @@ pub struct EnvArgs {
 
 #[derive(Subcommand, Debug)]
 enum EnvCmd {
+    /// Every environment of this build: its name, Gymnasium id and what it is.
+    List {
+        /// Output format.
+        #[arg(long, value_enum, default_value = "text")]
+        format: Format,
+    },
     /// The Franka Panda reach arm.
     #[command(subcommand)]
     Reach(ReachCmd),
@@ -47,8 +53,39 @@ enum ReachCmd {
     Render(reach_render::RenderArgs),
 }
 
+/// One row of `metarl env list`.
+#[derive(serde::Serialize)]
+struct Listed {
+    name: &'static str,
+    gym_id: &'static str,
+    render_fps: u32,
+    summary: &'static str,
+}
+
+fn list(format: Format) -> Result<()> {
+    let rows: Vec<Listed> = metarl_envs::registry::TABLE
+        .iter()
+        .map(|e| Listed {
+            name: e.name,
+            gym_id: e.gym_id,
+            render_fps: e.render_fps,
+            summary: e.summary,
+        })
+        .collect();
+    match format {
+        Format::Json => print_json(&rows),
+        Format::Text => {
+            for r in &rows {
+                println!("{:<18} {:<34} {}", r.name, r.gym_id, r.summary);
+            }
+            Ok(())
+        }
+    }
+}
+
 pub fn run(args: EnvArgs) -> Result<()> {
     match args.env {
+        EnvCmd::List { format } => list(format),
         #[cfg(feature = "mujoco")]
         EnvCmd::HalfCheetah(cmd) => mujoco_cmd::run("half-cheetah", cmd),
         #[cfg(feature = "mujoco")]
@@ -102,8 +139,8 @@ mod reach_render {
         /// Stop after this many steps (default: the episode limit).
         #[arg(long)]
         max_steps: Option<usize>,
-        /// Output GIF file.
-        #[arg(long)]
+        /// The GIF file to write (`--out` is its old spelling).
+        #[arg(long = "output", alias = "out", value_name = "GIF")]
         out: PathBuf,
         /// Output format of the summary line.
         #[arg(long, value_enum, default_value = "text")]
@@ -226,9 +263,12 @@ mod mujoco_cmd {
             /// Steps to simulate with zero action before drawing (lets the body settle).
             #[arg(long, default_value_t = 0)]
             steps: usize,
-            /// Output PNG file.
-            #[arg(long)]
+            /// The PNG file to write (`--out` is its old spelling).
+            #[arg(long = "output", alias = "out", value_name = "PNG")]
             out: PathBuf,
+            /// Output format of the summary line.
+            #[arg(long, value_enum, default_value = "text")]
+            format: Format,
         },
         /// Plays one episode of a run's deterministic policy (`metarl train ppo|td3 --env
         /// half-cheetah|ant ...`), or of a cell of a morphology study (--study, --cell) on its
@@ -266,8 +306,8 @@ mod mujoco_cmd {
             /// Draw every k-th step (MuJoCo's 0.05 s control steps: k = 2 gives 10 frames/s).
             #[arg(long, default_value_t = 2)]
             every: usize,
-            /// Output GIF file.
-            #[arg(long)]
+            /// The GIF file to write (`--out` is its old spelling).
+            #[arg(long = "output", alias = "out", value_name = "GIF")]
             out: PathBuf,
             /// Output format of the summary line.
             #[arg(long, value_enum, default_value = "text")]
@@ -277,7 +317,12 @@ mod mujoco_cmd {
 
     pub fn run(name: &str, cmd: LocoCmd) -> Result<()> {
         match cmd {
-            LocoCmd::Render { scale, steps, out } => render(name, scale, steps, out),
+            LocoCmd::Render {
+                scale,
+                steps,
+                out,
+                format,
+            } => render(name, scale, steps, &out, format),
             LocoCmd::Rollout {
                 run,
                 study,
@@ -310,7 +355,20 @@ mod mujoco_cmd {
         }
     }
 
-    fn render(name: &str, scale: f64, steps: usize, out: PathBuf) -> Result<()> {
+    /// What `render` drew.
+    #[derive(serde::Serialize)]
+    struct Drawn<'a> {
+        out: &'a Path,
+        env: &'a str,
+        leg_scale: f64,
+        steps: usize,
+        /// How far the root body was raised so the scaled legs start clear of the floor, m.
+        lift: f64,
+        width: usize,
+        height: usize,
+    }
+
+    fn render(name: &str, scale: f64, steps: usize, out: &Path, format: Format) -> Result<()> {
         let config = LocomotionConfig {
             reset_noise_scale: 0.0,
             ..LocomotionConfig::default()
@@ -335,9 +393,23 @@ mod mujoco_cmd {
             &mut canvas,
             &format!("{name}, leg scale {scale} (lift {:.3} m)", env.lift()),
         );
-        canvas.save_png(&out)?;
-        println!("wrote {}", out.display());
-        Ok(())
+        canvas.save_png(out)?;
+        let drawn = Drawn {
+            out,
+            env: name,
+            leg_scale: scale,
+            steps,
+            lift: env.lift(),
+            width: canvas.width,
+            height: canvas.height,
+        };
+        match format {
+            Format::Json => print_json(&drawn),
+            Format::Text => {
+                println!("wrote {}", out.display());
+                Ok(())
+            }
+        }
     }
 
     /// What `rollout` drew.

@@ -1,8 +1,9 @@
 //! `metarl gridworld ...`
 
+use crate::choices::value;
 use crate::{Format, print_json};
 use clap::{Args, Subcommand};
-use metarl_algos::tabular::SolveMethod;
+use metarl_algos::tabular::{Decay, Exploration, SolveMethod, StepSize, TabularAlgo};
 use metarl_core::{Error, Result};
 use metarl_lab::runs::gridworld::{self as lab, LearnOptions, Resolved};
 use metarl_records::config::Layer;
@@ -58,9 +59,10 @@ pub enum GridCmd {
         world: WorldArgs,
         #[command(flatten)]
         learn: LearnArgs,
-        /// Seeds per strategy.
-        #[arg(long, default_value_t = 10)]
-        seeds: u64,
+        /// Seeds per strategy (seeds 0 to N-1). `--seeds N`, this flag's old spelling, is
+        /// still accepted; everywhere else `--seeds` is a list.
+        #[arg(long = "num-seeds", alias = "seeds", default_value_t = 10)]
+        num_seeds: u64,
         /// No progress bar.
         #[arg(long, short)]
         quiet: bool,
@@ -85,8 +87,8 @@ pub struct WorldArgs {
     /// Override any config key: --set env.gamma=0.5 (repeatable).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     set: Vec<String>,
-    /// Built-in world: classic, cliff, two-rooms, detour, lagoon, lagoon-fixed.
-    #[arg(long)]
+    /// Built-in world.
+    #[arg(long, value_parser = crate::choices::scenarios())]
     scenario: Option<String>,
     /// Custom map file (see docs/gridworlds.md for the format).
     #[arg(long)]
@@ -108,9 +110,9 @@ pub struct WorldArgs {
 /// Learner settings.
 #[derive(Args, Debug, Clone)]
 pub struct LearnArgs {
-    /// q-learning or sarsa.
-    #[arg(long)]
-    algo: Option<String>,
+    /// The TD target (algo).
+    #[arg(long, value_enum)]
+    algo: Option<TabularAlgo>,
     /// Training episodes.
     #[arg(long)]
     episodes: Option<u64>,
@@ -120,15 +122,15 @@ pub struct LearnArgs {
     /// Constant step size (learner.alpha).
     #[arg(long, allow_negative_numbers = true)]
     alpha: Option<f64>,
-    /// constant or robbins-monro (learner.step_size).
-    #[arg(long)]
-    step_size: Option<String>,
-    /// epsilon-greedy, boltzmann or ucb (exploration.strategy).
-    #[arg(long)]
-    exploration: Option<String>,
-    /// constant, linear or exponential (exploration.schedule).
-    #[arg(long)]
-    schedule: Option<String>,
+    /// How the step size evolves (learner.step_size).
+    #[arg(long, value_enum)]
+    step_size: Option<StepSize>,
+    /// Exploration strategy (exploration.strategy).
+    #[arg(long, value_enum)]
+    exploration: Option<Exploration>,
+    /// How epsilon or the temperature decays (exploration.schedule).
+    #[arg(long, value_enum)]
+    schedule: Option<Decay>,
     /// exploration.epsilon_start.
     #[arg(long, allow_negative_numbers = true)]
     epsilon_start: Option<f64>,
@@ -169,7 +171,7 @@ fn layers(world: &WorldArgs, learn: Option<&LearnArgs>) -> Result<Vec<Layer>> {
     }
     if let Some(l) = learn {
         if let Some(v) = &l.algo {
-            put("algo", v.clone().into())?;
+            put("algo", value(v))?;
         }
         if let Some(v) = l.episodes {
             put("episodes", int(v, "--episodes")?)?;
@@ -181,13 +183,13 @@ fn layers(world: &WorldArgs, learn: Option<&LearnArgs>) -> Result<Vec<Layer>> {
             put("learner.alpha", v.into())?;
         }
         if let Some(v) = &l.step_size {
-            put("learner.step_size", v.clone().into())?;
+            put("learner.step_size", value(v))?;
         }
         if let Some(v) = &l.exploration {
-            put("exploration.strategy", v.clone().into())?;
+            put("exploration.strategy", value(v))?;
         }
         if let Some(v) = &l.schedule {
-            put("exploration.schedule", v.clone().into())?;
+            put("exploration.schedule", value(v))?;
         }
         if let Some(v) = l.epsilon_start {
             put("exploration.epsilon_start", v.into())?;
@@ -244,13 +246,13 @@ pub fn run(cmd: GridCmd) -> Result<()> {
         GridCmd::Compare {
             world,
             learn,
-            seeds,
+            num_seeds,
             quiet,
             format,
         } => compare(
             &world,
             &learn,
-            seeds,
+            num_seeds,
             quiet || format == Format::Json,
             format,
         ),
@@ -302,7 +304,7 @@ fn compare(
 ) -> Result<()> {
     let r = resolve(world, Some(learn))?;
     if seeds == 0 {
-        return Err(Error::invalid("--seeds", 0, "an integer >= 1"));
+        return Err(Error::invalid("--num-seeds", 0, "an integer >= 1"));
     }
     let results = lab::compare_exploration(&r, seeds, quiet)?;
     match format {

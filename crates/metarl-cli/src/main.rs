@@ -1,6 +1,7 @@
 //! `metarl`: the command-line front of the metarl laboratory.
 
 mod bench;
+mod choices;
 #[cfg(feature = "demo")]
 mod demo;
 mod env_cmd;
@@ -10,7 +11,7 @@ mod morphology;
 mod study;
 mod train;
 
-use clap::{Parser, Subcommand};
+use clap::{CommandFactory, Parser, Subcommand};
 use metarl_core::Error;
 use std::process::ExitCode;
 
@@ -54,6 +55,16 @@ enum Command {
     /// `metarl study reach-ppo`, `metarl study grasp-reach`, `metarl study morphology`.
     #[command(subcommand)]
     Study(study::StudyCmd),
+    /// Prints a shell completion script (subcommands, flags and their values).
+    ///
+    /// bash: `metarl completions bash > ~/.local/share/bash-completion/completions/metarl`;
+    /// zsh: `metarl completions zsh > ~/.zfunc/_metarl`; fish: `metarl completions fish >
+    /// ~/.config/fish/completions/metarl.fish`.
+    Completions {
+        /// The shell to complete in.
+        #[arg(value_enum)]
+        shell: clap_complete::Shell,
+    },
 }
 
 /// How results are printed.
@@ -85,6 +96,10 @@ fn main() -> ExitCode {
         Command::Bench(cmd) => bench::run(cmd),
         Command::Study(cmd) => study::run(cmd),
         Command::MetaTrain(args) => meta_train::run(args),
+        Command::Completions { shell } => {
+            clap_complete::generate(shell, &mut Cli::command(), "metarl", &mut std::io::stdout());
+            Ok(())
+        }
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -2,17 +2,19 @@
 //! training targets (metarl_lab::runs::meta_train). `--executor local` (the default) runs the inner
 //! loops on threads here; `--executor ray` hands the whole run to the Python driver
 //! (`python -m metarl.meta`, from the `metarl` package) with the same arguments, because the
-//! Ray client is Python. The interpreter is `$METARL_PYTHON`, else `.venv/bin/python` when
-//! it exists, else `python3`. `--resume RUN_DIR` continues a run from its
+//! Ray client is Python. The interpreter is the first with the `metarl` package of
+//! `$METARL_PYTHON`, the active `$VIRTUAL_ENV`, the workspace's `.venv` the binary was built
+//! beside, `./.venv` and `python3` ([`candidates`]). `--resume RUN_DIR` continues a run from its
 //! `checkpoint.safetensors` (metarl_lab::runs::meta_train::resume) on either executor.
 
+use crate::choices::{Executor, MetaMethod, MetaPreset, name, value};
 use crate::{Format, print_json};
 use clap::Args;
 use metarl_core::{Error, Result};
 use metarl_lab::runs::meta_train as lab;
 use metarl_records::config::Layer;
 use metarl_records::run::RunOptions;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// Arguments of `metarl meta-train`.
 #[derive(Args, Debug)]
@@ -20,24 +22,24 @@ pub struct MetaTrainArgs {
     /// Config file (TOML) with the keys of metarl_lab::runs::meta_train::MetaTrainConfig.
     #[arg(long)]
     config: Option<PathBuf>,
-    /// Budget to start from: quick or smoke.
-    #[arg(long)]
-    preset: Option<String>,
+    /// Budget to start from (default quick).
+    #[arg(long, value_enum)]
+    preset: Option<MetaPreset>,
     /// Override any config key: --set inner_iterations=5 (repeatable).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     set: Vec<String>,
-    /// Method: reptile, mh-reptile, maml-fo.
-    #[arg(long)]
-    method: Option<String>,
+    /// Meta-learner (default mh-reptile).
+    #[arg(long, value_enum)]
+    method: Option<MetaMethod>,
     /// Run seed.
     #[arg(long)]
     seed: Option<u64>,
     /// Meta-iterations.
     #[arg(long)]
     iterations: Option<u64>,
-    /// Who runs the inner loops: local (threads) or ray (via the Python driver).
-    #[arg(long)]
-    executor: Option<String>,
+    /// Who runs the inner loops (default local).
+    #[arg(long, value_enum)]
+    executor: Option<Executor>,
     /// Ray cluster address (HOST:PORT or auto) for --executor ray; default: a local cluster.
     #[arg(long)]
     ray_address: Option<String>,
@@ -57,6 +59,10 @@ pub struct MetaTrainArgs {
     /// No progress lines.
     #[arg(long, short)]
     quiet: bool,
+    /// With --executor ray: do not forward the Ray workers' output (it is shown by default,
+    /// so a failing job's messages are seen where the run was started).
+    #[arg(long)]
+    quiet_workers: bool,
     /// Output format of the summary.
     #[arg(long, value_enum, default_value = "text")]
     format: Format,
@@ -79,10 +85,10 @@ fn layers(a: &MetaTrainArgs) -> Result<Vec<Layer>> {
             .map_err(|_| Error::invalid(flag, v, format!("at most {}", i64::MAX)))
     };
     if let Some(v) = &a.preset {
-        flags.set("preset", v.clone().into())?;
+        flags.set("preset", value(v))?;
     }
     if let Some(v) = &a.method {
-        flags.set("method", v.clone().into())?;
+        flags.set("method", value(v))?;
     }
     if let Some(v) = a.seed {
         flags.set("seed", int(v, "--seed")?)?;
@@ -91,7 +97,7 @@ fn layers(a: &MetaTrainArgs) -> Result<Vec<Layer>> {
         flags.set("iterations", int(v, "--iterations")?)?;
     }
     if let Some(v) = &a.executor {
-        flags.set("executor", v.clone().into())?;
+        flags.set("executor", value(v))?;
     }
     if let Some(v) = &a.ray_address {
         flags.set("ray_address", v.clone().into())?;
@@ -103,28 +109,98 @@ fn layers(a: &MetaTrainArgs) -> Result<Vec<Layer>> {
     Ok(out)
 }
 
-fn python() -> PathBuf {
+/// An interpreter `--executor ray` may hand over to, and where it came from.
+struct Candidate {
+    python: PathBuf,
+    from: String,
+}
+
+/// The interpreter of a virtual environment folder.
+fn venv_python(venv: &Path) -> PathBuf {
+    if cfg!(windows) {
+        venv.join("Scripts").join("python.exe")
+    } else {
+        venv.join("bin").join("python")
+    }
+}
+
+/// Where to look for a Python with the `metarl` package, in order: `$METARL_PYTHON` (the
+/// user's word, used alone), the active `$VIRTUAL_ENV`, the workspace's `.venv` beside the
+/// sources this binary was built from (`scripts/setup.sh` makes it), a `.venv` in the current
+/// folder, then `python3` on the PATH. The build-time folder is what makes the command work
+/// from any folder; a binary moved to another machine simply finds it missing.
+fn candidates() -> Vec<Candidate> {
     if let Some(p) = std::env::var_os("METARL_PYTHON") {
-        return PathBuf::from(p);
+        return vec![Candidate {
+            python: PathBuf::from(p),
+            from: "$METARL_PYTHON".into(),
+        }];
     }
-    let venv = PathBuf::from(".venv/bin/python");
-    if venv.exists() {
-        return venv;
+    let mut out = Vec::new();
+    if let Some(v) = std::env::var_os("VIRTUAL_ENV") {
+        out.push(Candidate {
+            python: venv_python(Path::new(&v)),
+            from: "the active $VIRTUAL_ENV".into(),
+        });
     }
-    PathBuf::from("python3")
+    let workspace = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    out.push(Candidate {
+        python: venv_python(&workspace.join(".venv")),
+        from: "the venv of the workspace this binary was built in".into(),
+    });
+    out.push(Candidate {
+        python: venv_python(Path::new(".venv")),
+        from: "the current folder's .venv".into(),
+    });
+    out.push(Candidate {
+        python: PathBuf::from("python3"),
+        from: "the PATH".into(),
+    });
+    out
+}
+
+/// The first candidate that starts and has the `metarl` package (checked with `find_spec`,
+/// which imports nothing), or an error listing what was tried and why each failed.
+fn python() -> Result<PathBuf> {
+    let probe =
+        "import importlib.util, sys; sys.exit(0 if importlib.util.find_spec('metarl') else 3)";
+    let mut tried = Vec::new();
+    for c in candidates() {
+        let shown = c.python.display().to_string();
+        let why = match std::process::Command::new(&c.python)
+            .args(["-c", probe])
+            .stdin(std::process::Stdio::null())
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .status()
+        {
+            Ok(s) if s.success() => return Ok(c.python),
+            Ok(s) if s.code() == Some(3) => "has no `metarl` package".to_string(),
+            Ok(s) => format!("failed ({s})"),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => "not found".to_string(),
+            Err(e) => format!("could not be started ({e})"),
+        };
+        tried.push(format!("{shown} ({}): {why}", c.from));
+    }
+    Err(Error::Usage(format!(
+        "--executor ray runs through the Python package `metarl` (python -m metarl.meta), but \
+         no interpreter with it was found; tried {}. Run scripts/setup.sh, or set \
+         METARL_PYTHON to a Python that has metarl installed",
+        tried.join("; ")
+    )))
 }
 
 /// Hands the run to `python -m metarl.meta` with the same arguments; its exit code is ours.
 fn hand_over(a: &MetaTrainArgs) -> Result<()> {
-    let py = python();
+    let py = python()?;
     let mut cmd = std::process::Command::new(&py);
     cmd.args(["-m", "metarl.meta"]);
     if let Some(c) = &a.config {
         cmd.arg("--config").arg(c);
     }
     for (flag, v) in [
-        ("--preset", a.preset.clone()),
-        ("--method", a.method.clone()),
+        ("--preset", a.preset.as_ref().map(name)),
+        ("--method", a.method.as_ref().map(name)),
         ("--seed", a.seed.map(|v| v.to_string())),
         ("--iterations", a.iterations.map(|v| v.to_string())),
         ("--ray-address", a.ray_address.clone()),
@@ -147,13 +223,16 @@ fn hand_over(a: &MetaTrainArgs) -> Result<()> {
     if a.quiet {
         cmd.arg("--quiet");
     }
+    if a.quiet_workers {
+        cmd.arg("--quiet-workers");
+    }
     if a.format == Format::Json {
         cmd.args(["--format", "json"]);
     }
     let status = cmd.status().map_err(|e| {
         Error::Usage(format!(
             "--executor ray runs through the Python package (python -m metarl.meta), but `{}` \
-             could not be started: {e}; run scripts/setup.sh or set METARL_PYTHON",
+             could not be started: {e}; run scripts/setup.sh, or set METARL_PYTHON",
             py.display()
         ))
     })?;
@@ -198,7 +277,7 @@ pub fn run(a: MetaTrainArgs) -> Result<()> {
             let config = lab::resume_config(
                 dir,
                 threads,
-                a.executor.as_deref(),
+                a.executor.as_ref().map(name).as_deref(),
                 a.ray_address.as_deref(),
             )?;
             if config.executor == "ray" {

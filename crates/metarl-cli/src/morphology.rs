@@ -1,5 +1,6 @@
 //! `metarl study morphology`: MQL vs MT-PPO on leg-scaled MuJoCo bodies (seed 003).
 
+use crate::choices::{Body, Experiment, MorphMethod, Preset, name};
 use crate::{Format, print_json, threads};
 use clap::Args;
 use metarl_core::validate::Validate;
@@ -14,23 +15,23 @@ use std::path::{Path, PathBuf};
 /// Arguments of `metarl study morphology`.
 #[derive(Args, Debug)]
 pub struct MorphologyArgs {
-    /// Body: half-cheetah or ant. Not needed with --resume.
-    #[arg(long)]
-    env: Option<String>,
+    /// Body. Not needed with --resume.
+    #[arg(long, value_enum)]
+    env: Option<Body>,
     /// multitask (train and test on 3 variants) or zeroshot (train on 2, test on the third).
     /// Not needed with --resume.
-    #[arg(long)]
-    experiment: Option<String>,
-    /// Budget: quick (minutes), paper (1M steps per method and seed) or tiny (tests); default
-    /// quick.
-    #[arg(long)]
-    preset: Option<String>,
+    #[arg(long, value_enum)]
+    experiment: Option<Experiment>,
+    /// Budget: quick (minutes), paper (1M steps per method and seed) or smoke (seconds);
+    /// default quick.
+    #[arg(long, value_enum)]
+    preset: Option<Preset>,
     /// Comma-separated seeds (default 1,2,3).
     #[arg(long, value_delimiter = ',')]
     seeds: Option<Vec<u64>>,
     /// Comma-separated methods (default: all the study knows).
-    #[arg(long, value_delimiter = ',')]
-    methods: Option<Vec<String>>,
+    #[arg(long, value_enum, value_delimiter = ',')]
+    methods: Option<Vec<MorphMethod>>,
     /// Training env steps per method and seed (default: the preset's).
     #[arg(long)]
     steps: Option<u64>,
@@ -65,7 +66,7 @@ pub struct MorphologyArgs {
     /// given with it.
     #[arg(long, value_name = "RUN_DIR")]
     status: Option<PathBuf>,
-    /// Draw the seed's Figure 2 or 3 into this PNG from studies of one experiment
+    /// Draw the seed's Figure 2 or 3 into this PNG file from studies of one experiment
     /// (--studies), one panel per study, and exit. A study still running is drawn as far as
     /// its cells' last checkpoints (safe while it runs). Only --studies and --format may be
     /// given with it.
@@ -198,15 +199,15 @@ fn new_config(a: &MorphologyArgs) -> Result<MorphologyConfig> {
     layers.push(sets);
     let mut config = morphology::resolve_config(
         &layers,
-        a.env.as_deref(),
-        a.experiment.as_deref(),
-        a.preset.as_deref(),
+        a.env.as_ref().map(name).as_deref(),
+        a.experiment.as_ref().map(name).as_deref(),
+        a.preset.as_ref().map(name).as_deref(),
     )?;
     if let Some(s) = &a.seeds {
         config.seeds = s.clone();
     }
     if let Some(m) = &a.methods {
-        config.methods = m.clone();
+        config.methods = m.iter().map(name).collect();
     }
     if let Some(s) = a.steps {
         config.total_steps = s;
@@ -286,8 +287,8 @@ fn print_summary(s: &MorphologySummary) {
 }
 
 /// `metarl bench mql`.
-pub fn bench(env: &str, preset: &str, steps: u64, format: Format) -> Result<()> {
-    let config = MorphologyConfig::preset(preset, env, "multitask")?;
+pub fn bench(env: Body, preset: Preset, steps: u64, format: Format) -> Result<()> {
+    let config = MorphologyConfig::preset(&name(&preset), &name(&env), "multitask")?;
     let report = morphology::bench_mql_mujoco(&config, steps)?;
     match format {
         Format::Json => print_json(&report),

@@ -2,6 +2,7 @@
 //! folder: `reach-ppo` (PPO from random initialisation) and `grasp-reach` (the Team Grasp
 //! report's meta-learning comparison).
 
+use crate::choices::Preset;
 use crate::{Format, print_json, threads};
 use clap::{Args, Subcommand};
 use metarl_core::{Error, Result};
@@ -30,13 +31,12 @@ pub enum StudyCmd {
 /// Arguments of `metarl study grasp-reach`.
 #[derive(Args, Debug)]
 pub struct GraspReachArgs {
-    /// Budget: quick (the default, minutes on 2 cores), paper (the report's sizes) or smoke
-    /// (seconds, for tests).
-    #[arg(long, default_value = "quick")]
-    preset: String,
+    /// Budget: quick (minutes on 2 cores), paper (the report's sizes) or smoke (seconds).
+    #[arg(long, value_enum, default_value = "quick")]
+    preset: Preset,
     /// Comma-separated seeds (default: the report's 12345,320,420).
-    #[arg(long, alias = "seeds", value_delimiter = ',')]
-    seed: Option<Vec<u64>>,
+    #[arg(long, alias = "seed", value_delimiter = ',')]
+    seeds: Option<Vec<u64>>,
     /// Any config key: --set pretrain.iterations=50 (repeatable; see the run's config.toml).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     set: Vec<String>,
@@ -58,15 +58,19 @@ pub struct GraspReachArgs {
 }
 
 /// The study config of a preset with `--set` overrides and seeds applied, validated.
-pub fn grasp_config(preset: &str, set: &[String], seeds: Option<Vec<u64>>) -> Result<GraspConfig> {
+pub fn grasp_config(
+    preset: Preset,
+    set: &[String],
+    seeds: Option<Vec<u64>>,
+) -> Result<GraspConfig> {
     GraspReach::resolve(&flag_layers(preset, seeds, set)?)
 }
 
 /// The layers of a study's flags: `--preset` and `--seeds` first, then every `--set` (later
 /// layers win, so `--set seeds=[...]` overrides `--seeds`).
-fn flag_layers(preset: &str, seeds: Option<Vec<u64>>, set: &[String]) -> Result<Vec<Layer>> {
+fn flag_layers(preset: Preset, seeds: Option<Vec<u64>>, set: &[String]) -> Result<Vec<Layer>> {
     let mut flags = Layer::new("flags");
-    flags.set("preset", preset.into())?;
+    flags.set("preset", crate::choices::value(&preset))?;
     if let Some(seeds) = seeds {
         let list = seeds
             .iter()
@@ -85,9 +89,9 @@ fn flag_layers(preset: &str, seeds: Option<Vec<u64>>, set: &[String]) -> Result<
 /// Arguments of `metarl study reach-ppo`.
 #[derive(Args, Debug)]
 pub struct ReachPpoArgs {
-    /// Budget: quick (minutes), paper (the report's 400 x 1000 samples) or smoke (tests).
-    #[arg(long, default_value = "quick")]
-    preset: String,
+    /// Budget: quick (minutes), paper (the report's 400 x 1000 samples) or smoke (seconds).
+    #[arg(long, value_enum, default_value = "quick")]
+    preset: Preset,
     /// Comma-separated seeds (default: the report's 12345,320,420).
     #[arg(long, value_delimiter = ',')]
     seeds: Option<Vec<u64>>,
@@ -122,7 +126,7 @@ pub fn run(cmd: StudyCmd) -> Result<()> {
 }
 
 fn grasp_reach(a: GraspReachArgs) -> Result<()> {
-    let config = grasp_config(&a.preset, &a.set, a.seed)?;
+    let config = grasp_config(a.preset, &a.set, a.seeds)?;
     let summary = grasp::run(
         &config,
         &RunOptions::new(a.runs, a.out, threads(a.threads)?, a.quiet),
@@ -182,7 +186,7 @@ fn print_grasp(s: &GraspSummary) {
 fn reach_ppo(a: ReachPpoArgs) -> Result<()> {
     // Resolving validates too (a custom target file's unreachable targets included), so bad
     // values stop here, before a run folder exists.
-    let config = ReachPpo::resolve(&flag_layers(&a.preset, a.seeds, &a.set)?)?;
+    let config = ReachPpo::resolve(&flag_layers(a.preset, a.seeds, &a.set)?)?;
     let threads = threads(a.threads)?;
     let summary = reach::run(&config, &RunOptions::new(a.runs, a.out, threads, a.quiet))?;
     match a.format {

@@ -17,7 +17,7 @@ pub struct TrainArgs {
     algo: Option<Algo>,
     /// Environment (env.name): nav2d, pendulum, cartpole, reach, point3d, gridworld. DQN needs
     /// discrete actions (cartpole, gridworld), TD3 continuous ones.
-    #[arg(long)]
+    #[arg(long, value_parser = crate::choices::env_names())]
     env: Option<String>,
     /// Config file (TOML); see configs/ppo.toml, configs/dqn.toml, configs/td3.toml.
     #[arg(long)]
@@ -32,8 +32,8 @@ pub struct TrainArgs {
     #[arg(long)]
     total_steps: Option<u64>,
     /// Environment copies stepped together (num_envs; PPO only, DQN and TD3 step one).
-    #[arg(long)]
-    envs: Option<u64>,
+    #[arg(long = "num-envs", alias = "envs")]
+    num_envs: Option<u64>,
     /// Worker threads for the environments (results do not depend on it).
     #[arg(long)]
     threads: Option<u64>,
@@ -111,8 +111,8 @@ fn layers(a: &TrainArgs) -> Result<Vec<Layer>> {
     if let Some(v) = a.total_steps {
         flags.set("total_steps", int(v, "--total-steps")?)?;
     }
-    if let Some(v) = a.envs {
-        flags.set("num_envs", int(v, "--envs")?)?;
+    if let Some(v) = a.num_envs {
+        flags.set("num_envs", int(v, "--num-envs")?)?;
     }
     if let Some(v) = a.threads {
         flags.set("threads", int(v, "--threads")?)?;
@@ -133,7 +133,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
                 || !a.set.is_empty()
                 || a.seed.is_some()
                 || a.total_steps.is_some()
-                || a.envs.is_some()
+                || a.num_envs.is_some()
                 || a.out.is_some();
             if conflicting {
                 return Err(Error::Usage(

@@ -57,6 +57,7 @@ fn help_lists_every_command_with_one_line() {
                 "bench",
                 "meta-train",
                 "study",
+                "completions",
                 "help",
             ],
         ),
@@ -346,7 +347,11 @@ fn bad_configs_exit_2_before_any_work() {
         (&["--epsilon-start", "1.5"], "exploration.epsilon_start"),
         (&["--set", "episodes=lots"], "an integer"),
         (&["--algo", "td-lambda"], "td-lambda"),
-        (&["--scenario", "maze"], "one of classic"),
+        // Clap's own error for an enumerated flag: the value and every accepted one.
+        (
+            &["--scenario", "maze"],
+            "invalid value 'maze' for '--scenario <SCENARIO>'\n  [possible values: classic",
+        ),
         (&["--set", "nokey"], "expected key=value"),
     ];
     for (args, needle) in cases {

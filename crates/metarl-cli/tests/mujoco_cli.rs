@@ -167,6 +167,39 @@ fn render_writes_a_png_and_rejects_a_bad_scale() {
     );
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("task.scales"));
+    // `--output` (the file flag's name everywhere) with `--format json`: one JSON document on
+    // stdout describing the picture written; the note about the renderer stays on stderr.
+    let other = dir.join("ant.png");
+    let o = metarl(
+        &[
+            "env",
+            "ant",
+            "render",
+            "--scale",
+            "1.2",
+            "--output",
+            other.to_str().unwrap(),
+            "--format",
+            "json",
+        ],
+        &dir,
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["out"], other.to_str().unwrap());
+    assert_eq!(
+        (v["env"].as_str(), v["leg_scale"].as_f64()),
+        (Some("ant"), Some(1.2))
+    );
+    assert_eq!(
+        (v["width"].as_u64(), v["height"].as_u64()),
+        (Some(640), Some(420))
+    );
+    assert!(
+        v["lift"].as_f64().unwrap() > 0.0,
+        "longer legs lift the body: {v}"
+    );
+    assert_eq!(&std::fs::read(&other).unwrap()[1..4], b"PNG");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

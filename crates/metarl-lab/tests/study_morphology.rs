@@ -481,7 +481,7 @@ fn configs_are_checked_before_work() {
     let e = MorphologyConfig::preset("quick", "ant", "fewshot").unwrap_err();
     assert!(e.to_string().contains("fewshot"), "{e}");
     let e = MorphologyConfig::preset("huge", "ant", "zeroshot").unwrap_err();
-    assert!(e.to_string().contains("quick, paper, tiny"), "{e}");
+    assert!(e.to_string().contains("quick, paper, smoke"), "{e}");
     let mut c = MorphologyConfig::preset("tiny", "ant", "zeroshot").unwrap();
     c.mtppo.task_id = true;
     let d = tmp("bad");

@@ -86,7 +86,7 @@ impl MetricsLogger {
         let mut line = step.to_string();
         for v in values {
             line.push(',');
-            line.push_str(&fmt_value(*v));
+            line.push_str(&csv_number(*v));
         }
         line.push('\n');
         self.csv
@@ -125,12 +125,64 @@ impl Drop for MetricsLogger {
     }
 }
 
-fn fmt_value(v: f64) -> String {
+/// How every metarl CSV writes a number: Rust's shortest round-trip form (`0.25`, `200000`,
+/// never an exponent), `inf` / `-inf` for infinities, and `NaN` both for a real NaN and for
+/// "no value" (an iteration that finished no episode). One spelling, so that every cell of a
+/// numeric column reads with Python's `float()`, pandas and `str::parse::<f64>` alike; an empty
+/// cell would break `float()`.
+pub fn csv_number(v: f64) -> String {
     if v.is_nan() {
-        "nan".into()
-    } else if v.fract() == 0.0 && v.abs() < 1e15 {
-        format!("{}", v as i64)
+        CSV_NAN.into()
     } else {
-        format!("{v}")
+        v.to_string()
+    }
+}
+
+/// [`csv_number`] of an optional value: `None` is `NaN`.
+pub fn csv_opt(v: Option<f64>) -> String {
+    v.map_or_else(|| CSV_NAN.into(), csv_number)
+}
+
+/// The one spelling of NaN (and of a missing value) in metarl's CSV files.
+pub const CSV_NAN: &str = "NaN";
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn numbers_have_one_spelling_that_reads_back() {
+        let cases = [
+            (0.25, "0.25"),
+            (200000.0, "200000"),
+            (-3.5, "-3.5"),
+            (1e-7, "0.0000001"),
+            (f64::INFINITY, "inf"),
+            (f64::NEG_INFINITY, "-inf"),
+            (f64::NAN, "NaN"),
+        ];
+        for (v, text) in cases {
+            assert_eq!(csv_number(v), text);
+            let back: f64 = text.parse().unwrap();
+            assert!(back == v || (back.is_nan() && v.is_nan()), "{text}");
+        }
+        assert_eq!(csv_opt(None), "NaN");
+        assert_eq!(csv_opt(Some(1.5)), "1.5");
+        // Shortest round trip: the written text gives back the same bits.
+        let x = 0.1 + 0.2;
+        assert_eq!(csv_number(x).parse::<f64>().unwrap().to_bits(), x.to_bits());
+    }
+
+    #[test]
+    fn a_logged_nan_is_written_as_nan() {
+        let dir = std::env::temp_dir().join(format!("metarl-metrics-nan-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let mut m = MetricsLogger::create(&dir, &["step", "a", "b"], false).unwrap();
+        m.log(1, &[f64::NAN, 2.0]).unwrap();
+        drop(m);
+        let text = std::fs::read_to_string(dir.join("metrics.csv")).unwrap();
+        assert_eq!(text, "step,a,b\n1,NaN,2\n");
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -1,5 +1,6 @@
-//! Progress bars that appear only for a person watching: hidden with `--quiet` or when stdout
-//! is not a terminal (logs and pipes stay clean).
+//! Progress bars that appear only for a person watching: drawn on stderr, so `metarl ... >
+//! result.txt` (or `--format json | jq`) captures the results alone, and hidden with
+//! `--quiet` or when stderr is not a terminal (logs stay clean).
 
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::io::IsTerminal;
@@ -17,9 +18,9 @@ pub fn bar(len: u64, what: &str, quiet: bool) -> ProgressBar {
 }
 
 fn draw_target(quiet: bool) -> ProgressDrawTarget {
-    if quiet || !std::io::stdout().is_terminal() {
+    if quiet || !std::io::stderr().is_terminal() {
         ProgressDrawTarget::hidden()
     } else {
-        ProgressDrawTarget::stdout()
+        ProgressDrawTarget::stderr()
     }
 }

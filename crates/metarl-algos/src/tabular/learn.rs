@@ -13,6 +13,7 @@ use serde::{Deserialize, Serialize};
 
 /// Which TD target.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "kebab-case")]
 pub enum TabularAlgo {
     /// Off-policy: bootstrap from max_a' Q(s', a').
@@ -23,6 +24,7 @@ pub enum TabularAlgo {
 
 /// How the step size evolves.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "kebab-case")]
 pub enum StepSize {
     /// `alpha` for every update.
@@ -76,6 +78,7 @@ impl Validate for LearnerConfig {
 
 /// Exploration strategy.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "kebab-case")]
 pub enum Exploration {
     /// Random action with probability epsilon, else greedy.
@@ -89,6 +92,7 @@ pub enum Exploration {
 
 /// How epsilon (or the temperature) moves from its start value to its end value.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "kebab-case")]
 pub enum Decay {
     /// Stay at the start value.

@@ -471,8 +471,9 @@ impl Metrics {
             }
             if i < 2 {
                 line.push_str(&(*v as u64).to_string());
-            } else if v.is_finite() {
-                line.push_str(&format!("{v}"));
+            } else {
+                // NaN (no episode finished, no SPS yet) is written `NaN`, as in every CSV.
+                line.push_str(&metarl_records::metrics::csv_number(*v));
             }
         }
         line.push('\n');

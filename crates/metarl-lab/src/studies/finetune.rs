@@ -240,7 +240,7 @@ pub fn metrics_rows(
     results: &[JobResult],
 ) {
     let nt = targets.len();
-    let opt = |v: Option<f64>| v.map(|x| x.to_string()).unwrap_or_default();
+    let opt = metarl_records::metrics::csv_opt;
     for (j, r) in results.iter().enumerate() {
         let (si, t) = (j / nt, j % nt);
         let p = targets[t];
@@ -256,7 +256,7 @@ pub fn metrics_rows(
                 seeds[si],
                 opt(tr.and_then(|x| x.success_rate)),
                 opt(tr.and_then(|x| x.mean_return)),
-                tr.map(|x| x.episodes.to_string()).unwrap_or_default()
+                opt(tr.map(|x| x.episodes as f64))
             );
         }
     }
@@ -273,14 +273,18 @@ pub fn curve_header(seeds: &[u64]) -> String {
 
 /// Appends the aggregated curve, one row per iteration, each starting with `prefix`.
 pub fn curve_rows(out: &mut String, prefix: &str, agg: &Aggregate) {
+    let num = metarl_records::metrics::csv_number;
     for i in 0..agg.mean.len() {
         let _ = write!(
             out,
             "{prefix}{i},{},{},{},{}",
-            agg.mean[i], agg.seed_min[i], agg.seed_max[i], agg.seed_std[i]
+            num(agg.mean[i]),
+            num(agg.seed_min[i]),
+            num(agg.seed_max[i]),
+            num(agg.seed_std[i])
         );
         for per in &agg.per_seed {
-            let _ = write!(out, ",{}", per[i]);
+            let _ = write!(out, ",{}", num(per[i]));
         }
         out.push('\n');
     }

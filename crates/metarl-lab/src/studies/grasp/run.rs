@@ -477,7 +477,7 @@ fn write_pretrain_csv(run: &RunDir, pre: &[Vec<Pretrained>]) -> Result<()> {
     let mut s = String::from(
         "method,seed,iteration,tasks,train_success,train_return,theta_step,env_steps,inner_gradient_steps\n",
     );
-    let opt = |v: Option<f64>| v.map(|x| x.to_string()).unwrap_or_default();
+    let opt = metarl_records::metrics::csv_opt;
     for p in pre.iter().flatten() {
         for it in &p.iterations {
             let _ = writeln!(

@@ -70,8 +70,11 @@ use report::{method_result, report, write_curve, write_metrics};
 pub const ENVS: [&str; 2] = ["half-cheetah", "ant"];
 /// The two experiments.
 pub const EXPERIMENTS: [&str; 2] = ["multitask", "zeroshot"];
-/// Presets.
-pub const PRESETS: [&str; 3] = ["quick", "paper", "tiny"];
+/// Presets. The smallest is `smoke`, as in every other study.
+pub const PRESETS: [&str; 3] = ["quick", "paper", "smoke"];
+/// The smallest preset's name before it was `smoke` everywhere; still accepted (configs,
+/// scripts and Python calls written then), and read as `smoke`.
+pub const OLD_SMOKE: &str = "tiny";
 /// Methods the study knows: MT-PPO, MQL (with adaptation to the held-out task in
 /// `zeroshot`; on seen tasks in `multitask` it is evaluated as trained) and TD3-context (the
 /// meta-trained MQL learner evaluated without adaptation).
@@ -110,8 +113,10 @@ pub struct MorphologyConfig {
 
 impl MorphologyConfig {
     /// A preset for `env` and `experiment`: `quick` (minutes on 2 cores), `paper` (the sizes
-    /// for the effect; see docs/mql.md for wall times) or `tiny` (seconds, for tests).
+    /// for the effect; see docs/mql.md for wall times) or `smoke` (seconds, for tests; also
+    /// accepted as `tiny`, its old name).
     pub fn preset(name: &str, env: &str, experiment: &str) -> Result<Self> {
+        let name = if name == OLD_SMOKE { "smoke" } else { name };
         one_of("--env", env, &ENVS)?;
         one_of("--experiment", experiment, &EXPERIMENTS)?;
         let base = PpoConfig::default();
@@ -144,7 +149,7 @@ impl MorphologyConfig {
                     ..base
                 },
             ),
-            "tiny" => (
+            "smoke" => (
                 768,
                 384,
                 1,
@@ -288,7 +293,7 @@ impl Validate for MorphologyConfig {
 /// MQL's settings for a preset: REFERENCE.md's public-code defaults for `paper` (TD3 300x300,
 /// batch 256, lr 3e-4, exploration 0.2, policy noise 0.3, burn-in 1e4; history 20 and context
 /// 20 for the cheetah, 25 and 30 for the ant), smaller networks and histories for `quick`, toy
-/// sizes for `tiny`.
+/// sizes for `smoke`.
 fn mql_preset(name: &str, ant: bool) -> Result<MqlConfig> {
     let paper = MqlConfig::default();
     Ok(match name {
@@ -323,7 +328,7 @@ fn mql_preset(name: &str, ant: bool) -> Result<MqlConfig> {
             },
             ..paper
         },
-        "tiny" => MqlConfig {
+        "smoke" => MqlConfig {
             td3: Td3Config {
                 hidden: vec![16, 16],
                 batch_size: 32,

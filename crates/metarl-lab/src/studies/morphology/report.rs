@@ -100,13 +100,7 @@ pub(super) fn write_metrics(run: &RunDir, curves: &[JobCurve]) -> Result<()> {
         let _ = write!(s, ",eval_return_task{k}");
     }
     s.push('\n');
-    let num = |v: f64| {
-        if v.is_finite() {
-            v.to_string()
-        } else {
-            String::new()
-        }
-    };
+    let num = metarl_records::metrics::csv_number;
     for c in curves {
         for p in &c.points {
             let _ = write!(
@@ -128,13 +122,19 @@ pub(super) fn write_metrics(run: &RunDir, curves: &[JobCurve]) -> Result<()> {
 }
 
 pub(super) fn write_curve(run: &RunDir, agg: &[MethodCurve]) -> Result<()> {
+    let num = metarl_records::metrics::csv_number;
     let mut s = String::from("method,env_steps,mean,min,max,std\n");
     for a in agg {
         for i in 0..a.mean.len() {
             let _ = writeln!(
                 s,
                 "{},{},{},{},{},{}",
-                a.method, a.env_steps[i], a.mean[i], a.min[i], a.max[i], a.std[i]
+                a.method,
+                a.env_steps[i],
+                num(a.mean[i]),
+                num(a.min[i]),
+                num(a.max[i]),
+                num(a.std[i])
             );
         }
     }
