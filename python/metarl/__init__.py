@@ -326,8 +326,9 @@ def study_figure(
     ``metarl study morphology --figure`` does: one panel per morphology study in ``studies``
     (all of one experiment, e.g. the HalfCheetah and the Ant study), left to right. A finished
     study's panel is its own figure; a study still running is drawn as far as its cells' last
-    checkpoints (safe while it runs). Returns ``figure`` (the path), ``panels``, ``width`` and
-    ``height``."""
+    checkpoints (safe while it runs). A ``.png`` gets its ``.svg`` beside it. Returns ``figure``
+    (the path), ``files`` (every file written), ``panels``, and the PNG's ``width`` and
+    ``height`` (twice the nominal 800x500 per panel)."""
     out = json.loads(_core.study_figure(os.fspath(png), [os.fspath(s) for s in studies]))
     out["figure"] = Path(out["figure"])
     return out

@@ -227,13 +227,16 @@ def test_resume_continues_a_learner_run_and_a_morphology_study_bit_for_bit(tmp_p
     assert {c["state"] for c in metarl.study_status(cut)} == {"running"}
     # The running study draws as far as its checkpoints; with the finished one, two panels.
     fig = metarl.study_figure(tmp_path / "fig3.png", [cut])
-    assert (fig["panels"], fig["width"], fig["height"]) == (1, 800, 500)
-    assert png_size(fig["figure"]) == (800, 500)
+    # An 800x500 panel, as PNG at twice the size, with its SVG beside it.
+    assert (fig["panels"], fig["width"], fig["height"]) == (1, 1600, 1000)
+    assert png_size(fig["figure"]) == (1600, 1000)
+    assert (tmp_path / "fig3.svg").is_file()
     fig = metarl.study_figure(tmp_path / "fig3.png", [cut, whole.run_dir])
-    assert png_size(fig["figure"]) == (1600, 500)
+    assert png_size(fig["figure"]) == (3200, 1000)
     r = metarl.resume(cut, threads=2)
     assert r.kind == "morphology" and r.run_dir == cut
-    for f in ["metrics.csv", "curve.csv", "return_vs_steps.png", "config.toml"]:
+    for f in ["metrics.csv", "curve.csv", "return_vs_steps.png", "return_vs_steps.svg",
+              "config.toml"]:
         assert (cut / f).read_bytes() == (whole.run_dir / f).read_bytes(), f
     assert {c["state"] for c in metarl.study_status(cut)} == {"done"}
     # What does not resume is named.

@@ -7,6 +7,7 @@ mod env_cmd;
 mod gridworld;
 mod meta_train;
 mod morphology;
+mod plot;
 mod study;
 mod train;
 
@@ -54,6 +55,8 @@ enum Command {
     /// `metarl study reach-ppo`, `metarl study grasp-reach`, `metarl study morphology`.
     #[command(subcommand)]
     Study(study::StudyCmd),
+    /// Redraw a run's or study's figure from its CSV files: `metarl plot DIR [--output F.svg]`.
+    Plot(plot::PlotArgs),
 }
 
 /// How results are printed.
@@ -85,6 +88,7 @@ fn main() -> ExitCode {
         Command::Bench(cmd) => bench::run(cmd),
         Command::Study(cmd) => study::run(cmd),
         Command::MetaTrain(args) => meta_train::run(args),
+        Command::Plot(args) => plot::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

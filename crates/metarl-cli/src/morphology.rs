@@ -139,23 +139,24 @@ fn figure(a: &MorphologyArgs, png: &Path, dirs: &[PathBuf]) -> Result<()> {
                 .into(),
         ));
     }
-    let canvas = morphology::figure(dirs)?;
-    canvas.save_png(png)?;
+    let charts = morphology::figure(dirs)?;
+    let written = metarl_draw::plot::save_with_svg(&charts, png)?;
+    let (width, height) = metarl_draw::plot::png_size(&charts)?;
     let out = serde_json::json!({
         "figure": png,
         "panels": dirs.len(),
-        "width": canvas.width,
-        "height": canvas.height,
+        "files": written,
+        "width": width,
+        "height": height,
     });
     match a.format {
         Format::Json => print_json(&out),
         Format::Text => {
+            let names: Vec<String> = written.iter().map(|p| p.display().to_string()).collect();
             println!(
-                "{}: {} panels, {}x{} px",
-                png.display(),
+                "{}: {} panels, {width}x{height} px",
+                names.join(" and "),
                 dirs.len(),
-                canvas.width,
-                canvas.height
             );
             Ok(())
         }

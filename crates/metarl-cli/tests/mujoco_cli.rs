@@ -462,7 +462,7 @@ fn a_figure_puts_finished_studies_of_one_experiment_side_by_side() {
     );
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("nothing to draw"));
-    std::fs::copy(dir.join("hc/summary.json"), other.join("summary.json")).unwrap();
+    std::fs::copy(dir.join("hc/curve.csv"), other.join("curve.csv")).unwrap();
     let o = metarl(
         &[
             "study",

@@ -132,11 +132,13 @@ fn reach_ppo_smoke_study_writes_its_run_folder() {
         "summary.json",
         "report.md",
         "success_vs_iteration.png",
+        "success_vs_iteration.svg",
     ] {
         assert!(out.join(f).is_file(), "{f} missing");
     }
+    // An 800x500 figure at twice the resolution, for screens.
     let (w, h) = png_size(&out.join("success_vs_iteration.png"));
-    assert_eq!((w, h), (800, 500));
+    assert_eq!((w, h), (1600, 1000));
     let s: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     assert_eq!(s, summary);
@@ -328,10 +330,14 @@ fn grasp_reach_smoke_study_compares_four_methods_fairly() {
         "summary.json",
         "report.md",
         "success_vs_iteration.png",
+        "success_vs_iteration.svg",
     ] {
         assert!(out.join(f).is_file(), "{f} missing");
     }
-    assert_eq!(png_size(&out.join("success_vs_iteration.png")), (800, 500));
+    assert_eq!(
+        png_size(&out.join("success_vs_iteration.png")),
+        (1600, 1000)
+    );
     let s = read_json(&out.join("summary.json"));
     assert_eq!(s, summary);
     assert_eq!(s["study"], "grasp-reach");

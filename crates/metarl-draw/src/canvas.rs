@@ -1,6 +1,7 @@
-//! A small paletted raster canvas: rectangles, triangles, lines and a 5x7 bitmap font, saved as
-//! PNG or as frames of an animated GIF. Drawing in palette indices means GIF frames need no
-//! colour quantisation and every picture uses exactly the colours of the legend.
+//! A small paletted raster canvas: rectangles, triangles, lines and text in the embedded
+//! typeface (antialiased through a few grey palette shades), saved as PNG or as frames of an
+//! animated GIF. Drawing in palette indices means GIF frames need no colour quantisation and
+//! every picture uses exactly the colours of the legend.
 
 use metarl_core::io::AtomicFile;
 use metarl_core::{Error, Result};
@@ -35,6 +36,8 @@ pub const SERIES: [u8; 6] = [210, 211, 212, 213, 214, 215];
 pub const SERIES_BAND: [u8; 6] = [216, 217, 218, 219, 220, 221];
 /// Light grey for chart grid lines.
 pub const LIGHT_GRID: u8 = 222;
+/// Ink at 1/8 .. 7/8 coverage over the background, lightest first: antialiased text.
+pub const TEXT_SHADES: [u8; 7] = [223, 224, 225, 226, 227, 228, 229];
 
 /// RGB of [`SERIES`].
 const SERIES_RGB: [[u8; 3]; 6] = [
@@ -87,6 +90,11 @@ pub fn palette() -> Vec<u8> {
             .map(|&c| (0.25 * f64::from(c) + 0.75 * 255.0).round() as u8),
     );
     p.extend_from_slice(&[225, 225, 225]);
+    // Ink (20) over the background (255) at coverage k/8.
+    for k in 1..=TEXT_SHADES.len() {
+        let v = (255.0 - (255.0 - 20.0) * k as f64 / 8.0).round() as u8;
+        p.extend_from_slice(&[v, v, v]);
+    }
     while p.len() < 256 * 3 {
         p.push(0);
     }
@@ -224,33 +232,48 @@ impl Canvas {
         );
     }
 
-    /// Writes `text` with the 5x7 font at (x, y), each font pixel `scale` pixels wide; returns
-    /// the width drawn. Lower-case letters are drawn as capitals.
+    /// Writes `text` in the embedded typeface ([`crate::font`]) at (x, y), `scale` 1 being
+    /// small print (11 px, capitals about 7 px tall from `y` down) and 2 a title; returns the
+    /// width drawn.
+    ///
+    /// The canvas is paletted, so antialiasing maps a glyph's coverage onto the
+    /// [`TEXT_SHADES`] when ink lands on the background; any other colour or background gets
+    /// the pixels at least half covered, so a picture keeps exactly the colours of its legend.
     pub fn text(&mut self, x: i64, y: i64, text: &str, scale: i64, color: u8) -> i64 {
-        let mut cx = x;
-        for ch in text.chars() {
-            let rows = glyph(ch.to_ascii_uppercase());
-            for (ry, bits) in rows.iter().enumerate() {
-                for rx in 0..5 {
-                    if bits & (0x10 >> rx) != 0 {
-                        self.fill_rect(
-                            cx + rx * scale,
-                            y + ry as i64 * scale,
-                            cx + (rx + 1) * scale,
-                            y + (ry as i64 + 1) * scale,
-                            color,
-                        );
-                    }
-                }
+        let size = text_size(scale);
+        // Put the top of the capitals at `y`, where the old 5x7 font had them.
+        let top = y as f64 - (crate::font::ascent(size) - CAP_HEIGHT * size);
+        crate::font::rasterize(text, x as f64, top, size, |px, py, cov| {
+            if px < 0 || py < 0 || px as usize >= self.width || py as usize >= self.height {
+                return;
             }
-            cx += 6 * scale;
-        }
-        cx - x
+            let i = py as usize * self.width + px as usize;
+            let under = self.pixels[i];
+            if color == INK && (under == BG || under == WHITE || TEXT_SHADES.contains(&under)) {
+                // The light typeface's thin strokes rarely cover a whole pixel at 11 px;
+                // boosting coverage keeps small print as dark as the old bitmap font.
+                let cov = (cov * 1.5).min(1.0);
+                let level = (cov * (TEXT_SHADES.len() + 1) as f32).round() as usize;
+                let have = TEXT_SHADES
+                    .iter()
+                    .position(|&s| s == under)
+                    .map_or(0, |k| k + 1);
+                // Overlapping glyph edges keep the darker shade.
+                if level > TEXT_SHADES.len() {
+                    self.pixels[i] = INK;
+                } else if level > have {
+                    self.pixels[i] = TEXT_SHADES[level - 1];
+                }
+            } else if cov >= 0.4 {
+                self.pixels[i] = color;
+            }
+        });
+        Self::text_width(text, scale)
     }
 
     /// Width in pixels that [`Canvas::text`] would draw.
     pub fn text_width(text: &str, scale: i64) -> i64 {
-        text.chars().count() as i64 * 6 * scale
+        crate::font::text_width(text, text_size(scale)).ceil() as i64
     }
 
     /// The picture as row-major RGB triples (`height * width * 3` bytes), through
@@ -343,66 +366,13 @@ impl GifWriter {
     }
 }
 
-/// 5x7 glyphs, one byte per row, the low five bits from left (0x10) to right (0x01).
-fn glyph(c: char) -> [u8; 7] {
-    match c {
-        '0' => [0x0E, 0x11, 0x13, 0x15, 0x19, 0x11, 0x0E],
-        '1' => [0x04, 0x0C, 0x04, 0x04, 0x04, 0x04, 0x0E],
-        '2' => [0x0E, 0x11, 0x01, 0x02, 0x04, 0x08, 0x1F],
-        '3' => [0x1F, 0x02, 0x04, 0x02, 0x01, 0x11, 0x0E],
-        '4' => [0x02, 0x06, 0x0A, 0x12, 0x1F, 0x02, 0x02],
-        '5' => [0x1F, 0x10, 0x1E, 0x01, 0x01, 0x11, 0x0E],
-        '6' => [0x06, 0x08, 0x10, 0x1E, 0x11, 0x11, 0x0E],
-        '7' => [0x1F, 0x01, 0x02, 0x04, 0x08, 0x08, 0x08],
-        '8' => [0x0E, 0x11, 0x11, 0x0E, 0x11, 0x11, 0x0E],
-        '9' => [0x0E, 0x11, 0x11, 0x0F, 0x01, 0x02, 0x0C],
-        'A' => [0x0E, 0x11, 0x11, 0x1F, 0x11, 0x11, 0x11],
-        'B' => [0x1E, 0x11, 0x11, 0x1E, 0x11, 0x11, 0x1E],
-        'C' => [0x0E, 0x11, 0x10, 0x10, 0x10, 0x11, 0x0E],
-        'D' => [0x1C, 0x12, 0x11, 0x11, 0x11, 0x12, 0x1C],
-        'E' => [0x1F, 0x10, 0x10, 0x1E, 0x10, 0x10, 0x1F],
-        'F' => [0x1F, 0x10, 0x10, 0x1E, 0x10, 0x10, 0x10],
-        'G' => [0x0E, 0x11, 0x10, 0x17, 0x11, 0x11, 0x0F],
-        'H' => [0x11, 0x11, 0x11, 0x1F, 0x11, 0x11, 0x11],
-        'I' => [0x0E, 0x04, 0x04, 0x04, 0x04, 0x04, 0x0E],
-        'J' => [0x07, 0x02, 0x02, 0x02, 0x02, 0x12, 0x0C],
-        'K' => [0x11, 0x12, 0x14, 0x18, 0x14, 0x12, 0x11],
-        'L' => [0x10, 0x10, 0x10, 0x10, 0x10, 0x10, 0x1F],
-        'M' => [0x11, 0x1B, 0x15, 0x15, 0x11, 0x11, 0x11],
-        'N' => [0x11, 0x11, 0x19, 0x15, 0x13, 0x11, 0x11],
-        'O' => [0x0E, 0x11, 0x11, 0x11, 0x11, 0x11, 0x0E],
-        'P' => [0x1E, 0x11, 0x11, 0x1E, 0x10, 0x10, 0x10],
-        'Q' => [0x0E, 0x11, 0x11, 0x11, 0x15, 0x12, 0x0D],
-        'R' => [0x1E, 0x11, 0x11, 0x1E, 0x14, 0x12, 0x11],
-        'S' => [0x0F, 0x10, 0x10, 0x0E, 0x01, 0x01, 0x1E],
-        'T' => [0x1F, 0x04, 0x04, 0x04, 0x04, 0x04, 0x04],
-        'U' => [0x11, 0x11, 0x11, 0x11, 0x11, 0x11, 0x0E],
-        'V' => [0x11, 0x11, 0x11, 0x11, 0x11, 0x0A, 0x04],
-        'W' => [0x11, 0x11, 0x11, 0x15, 0x15, 0x15, 0x0A],
-        'X' => [0x11, 0x11, 0x0A, 0x04, 0x0A, 0x11, 0x11],
-        'Y' => [0x11, 0x11, 0x11, 0x0A, 0x04, 0x04, 0x04],
-        'Z' => [0x1F, 0x01, 0x02, 0x04, 0x08, 0x10, 0x1F],
-        '.' => [0x00, 0x00, 0x00, 0x00, 0x00, 0x0C, 0x0C],
-        ',' => [0x00, 0x00, 0x00, 0x00, 0x0C, 0x04, 0x08],
-        ':' => [0x00, 0x0C, 0x0C, 0x00, 0x0C, 0x0C, 0x00],
-        '-' => [0x00, 0x00, 0x00, 0x1F, 0x00, 0x00, 0x00],
-        '+' => [0x00, 0x04, 0x04, 0x1F, 0x04, 0x04, 0x00],
-        '=' => [0x00, 0x00, 0x1F, 0x00, 0x1F, 0x00, 0x00],
-        '/' => [0x00, 0x01, 0x02, 0x04, 0x08, 0x10, 0x00],
-        '(' => [0x02, 0x04, 0x08, 0x08, 0x08, 0x04, 0x02],
-        ')' => [0x08, 0x04, 0x02, 0x02, 0x02, 0x04, 0x08],
-        '%' => [0x18, 0x19, 0x02, 0x04, 0x08, 0x13, 0x03],
-        '*' => [0x00, 0x04, 0x15, 0x0E, 0x15, 0x04, 0x00],
-        ';' => [0x00, 0x0C, 0x0C, 0x00, 0x0C, 0x04, 0x08],
-        '\'' => [0x04, 0x04, 0x08, 0x00, 0x00, 0x00, 0x00],
-        '!' => [0x04, 0x04, 0x04, 0x04, 0x04, 0x00, 0x04],
-        '?' => [0x0E, 0x11, 0x01, 0x02, 0x04, 0x00, 0x04],
-        '_' => [0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x1F],
-        '<' => [0x02, 0x04, 0x08, 0x10, 0x08, 0x04, 0x02],
-        '>' => [0x08, 0x04, 0x02, 0x01, 0x02, 0x04, 0x08],
-        _ => [0x00; 7],
-    }
+/// Pixels per em of text at `scale`.
+fn text_size(scale: i64) -> f64 {
+    11.0 * scale.max(1) as f64
 }
+
+/// Height of the typeface's capitals as a fraction of the em.
+const CAP_HEIGHT: f64 = 0.693;
 
 #[cfg(test)]
 mod tests {
@@ -414,9 +384,33 @@ mod tests {
         c.fill_triangle([(0.0, 0.0), (20.0, 0.0), (10.0, 10.0)], INK);
         assert_eq!(c.pixels[20 + 10], INK);
         assert_eq!(c.pixels[15 * 20 + 10], BG);
-        let w = c.text(0, 12, "A1", 1, GOAL);
-        assert_eq!(w, 12);
-        assert_eq!(c.pixels[12 * 20 + 1], GOAL); // top bar of 'A'
+        // Text in a colour other than ink keeps exactly that colour (no shades of it).
+        let mut c = Canvas::new(40, 30, BG);
+        let w = c.text(0, 12, "Ab1", 1, GOAL);
+        assert_eq!(w, Canvas::text_width("Ab1", 1));
+        assert!(w > 10 && w < 30, "{w}");
+        let goal = c.pixels.iter().filter(|&&p| p == GOAL).count();
+        assert!(goal > 15, "{goal} pixels of text");
+        assert!(c.pixels.iter().all(|&p| p == GOAL || p == BG));
+        // Nothing above the capitals' top; the capitals reach down about 7 px.
+        let rows: Vec<usize> = (0..30)
+            .filter(|y| c.pixels[y * 40..(y + 1) * 40].contains(&GOAL))
+            .collect();
+        assert!(
+            *rows.first().unwrap() >= 11 && *rows.last().unwrap() <= 20,
+            "{rows:?}"
+        );
+        // Ink on the background is antialiased through the grey text shades.
+        let mut c = Canvas::new(60, 30, BG);
+        c.text(2, 10, "Reach", 1, INK);
+        assert!(c.pixels.contains(&INK));
+        assert!(c.pixels.iter().any(|p| TEXT_SHADES.contains(p)));
+        let p = palette();
+        let grey = |i: u8| p[3 * i as usize];
+        assert!(
+            TEXT_SHADES.windows(2).all(|w| grey(w[0]) > grey(w[1])),
+            "shades darken"
+        );
     }
 
     #[test]

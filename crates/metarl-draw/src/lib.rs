@@ -1,15 +1,19 @@
-//! Pictures: everything metarl draws, on one small paletted raster canvas, and nothing about
-//! how the data in them came to be (no learners, no studies).
+//! Pictures: everything metarl draws (frames and GIFs on a small paletted raster canvas,
+//! charts through plotters), and nothing about how the data in them came to be (no learners,
+//! no studies).
 //!
-//! - [`canvas`]: the canvas itself (rectangles, triangles, lines, a bitmap font), saved as
-//!   PNG or as frames of an animated GIF;
-//! - [`plot`]: line charts with spread bands, axes and legends (the studies' figures);
+//! - [`canvas`]: the canvas itself (rectangles, triangles, lines, antialiased text in a few
+//!   palette shades), saved as PNG or as frames of an animated GIF;
+//! - [`font`]: the one embedded typeface (Ubuntu Light) every picture's text is set in;
+//! - [`plot`]: line charts drawn with plotters, saved as SVG and 2x PNG (the studies'
+//!   figures and `metarl plot`);
 //! - [`qtable`]: a gridworld's Q-table as coloured triangles and greedy arrows (the gridworld
 //!   lab's GIFs and the browser demo);
 //! - [`render`]: frames of every environment (reach arm, MuJoCo stick bodies, gridworld,
 //!   point masses, pendulum, cart-pole), for the CLI's GIFs and the Python `render()`.
 
 pub mod canvas;
+pub mod font;
 pub mod plot;
 pub mod qtable;
 pub mod render;

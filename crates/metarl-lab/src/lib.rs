@@ -11,7 +11,10 @@
 //!   [`studies::reach`] (`metarl study reach-ppo`), [`studies::grasp`] (`metarl study
 //!   grasp-reach`, the Team Grasp report's comparison) and [`studies::morphology`] (`metarl
 //!   study morphology`, MQL vs MT-PPO on leg-scaled MuJoCo bodies), with the fine-tuning stage
-//!   the two reach studies share in [`studies::finetune`].
+//!   the two reach studies share in [`studies::finetune`];
+//! - [`figures`]: every run's and study's figure redrawn from its CSV files (`metarl plot`,
+//!   and the studies' own figures).
 
+pub mod figures;
 pub mod runs;
 pub mod studies;

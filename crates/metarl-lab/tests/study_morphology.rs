@@ -70,6 +70,7 @@ fn mtppo_learns_in_the_study_and_results_do_not_depend_on_threads() {
         "metrics.csv",
         "curve.csv",
         "return_vs_steps.png",
+        "return_vs_steps.svg",
         "summary.json",
         "report.md",
     ] {
@@ -133,6 +134,7 @@ fn assert_same_study(a: &Path, b: &Path) {
         "metrics.csv",
         "curve.csv",
         "return_vs_steps.png",
+        "return_vs_steps.svg",
     ] {
         assert!(
             std::fs::read(a.join(f)).unwrap() == std::fs::read(b.join(f)).unwrap(),
@@ -250,11 +252,10 @@ fn a_study_killed_mid_cell_resumes_to_the_same_files() {
         "{}",
         chart.x_label
     );
-    let want = chart.render().unwrap();
+    let want = metarl_draw::plot::render_svg(std::slice::from_ref(&chart)).unwrap();
     let fig = morphology::figure(std::slice::from_ref(&cut)).unwrap();
-    assert_eq!((fig.width, fig.height), (want.width, want.height));
     assert!(
-        fig.pixels == want.pixels,
+        metarl_draw::plot::render_svg(&fig).unwrap() == want,
         "the running study's figure differs"
     );
     // Starting it again instead of resuming is refused with the way out.
@@ -544,16 +545,21 @@ fn tiny_zeroshot_on_the_cheetah_runs_on_the_seed_variants() {
         assert!(j.points.iter().all(|p| p.eval_return.is_finite()));
     }
     assert!(d.join("return_vs_steps.png").exists());
-    // The combined figure redraws each study's panel from its summary.json: the same pixels as
-    // the study's own figure, once per study, side by side.
-    let panel = morphology::plot(&c, &s.curves).render().unwrap();
+    assert!(d.join("return_vs_steps.svg").exists());
+    // The combined figure redraws each study's panel from its curve.csv: the same drawing as
+    // the study's own figure from its summary's curves, once per study, side by side.
+    let panel = morphology::plot(&c, &s.curves);
     let fig = morphology::figure(&[d.clone(), d.clone()]).unwrap();
-    assert_eq!((fig.width, fig.height), (2 * panel.width, panel.height));
-    for y in 0..panel.height {
-        let row = &panel.pixels[y * panel.width..(y + 1) * panel.width];
-        let at = |x0: usize| &fig.pixels[y * fig.width + x0..y * fig.width + x0 + panel.width];
-        assert!(at(0) == row && at(panel.width) == row, "row {y}");
-    }
+    let svg =
+        |charts: &[metarl_draw::plot::LineChart]| metarl_draw::plot::render_svg(charts).unwrap();
+    assert!(
+        svg(&fig) == svg(&[panel.clone(), panel.clone()]),
+        "the combined figure differs"
+    );
+    assert_eq!(
+        std::fs::read_to_string(d.join("return_vs_steps.svg")).unwrap(),
+        svg(&[panel])
+    );
     std::fs::remove_dir_all(&d).unwrap();
 }
 

@@ -575,13 +575,15 @@ pub fn study_status(py: Python<'_>, study_dir: PathBuf) -> PyResult<String> {
 #[pyfunction]
 pub fn study_figure(py: Python<'_>, png: PathBuf, studies: Vec<PathBuf>) -> PyResult<String> {
     py.detach(|| {
-        let canvas = morphology::figure(&studies)?;
-        canvas.save_png(&png)?;
+        let charts = morphology::figure(&studies)?;
+        let written = metarl_draw::plot::save_with_svg(&charts, &png)?;
+        let (width, height) = metarl_draw::plot::png_size(&charts)?;
         json(&serde_json::json!({
             "figure": png,
             "panels": studies.len(),
-            "width": canvas.width,
-            "height": canvas.height,
+            "files": written,
+            "width": width,
+            "height": height,
         }))
     })
     .py()

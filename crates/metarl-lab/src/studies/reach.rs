@@ -12,7 +12,7 @@
 //! file but the wall times) do not depend on the number of threads.
 //!
 //! The run folder holds `config.toml` (the [`StudyConfig`]), `metrics.csv` (one row per target,
-//! seed and iteration), `curve.csv` (the aggregated curve), `success_vs_iteration.png`,
+//! seed and iteration), `curve.csv` (the aggregated curve), `success_vs_iteration.png` and `.svg`,
 //! `summary.json` ([`StudySummary`]), `report.md` and `tb/ppo-seed<seed>/` (TensorBoard: the
 //! seed's success per PPO iteration, `eval/success`).
 
@@ -244,7 +244,8 @@ pub fn run(config: &StudyConfig, opts: &RunOptions) -> Result<StudySummary> {
     for (&seed, success) in config.seeds.iter().zip(&agg.per_seed) {
         finetune::seed_board(&run, "ppo", seed, success)?.flush()?;
     }
-    plot(&agg, config).save_png(&run.file("success_vs_iteration.png"))?;
+    // Drawn from the curve.csv just written, exactly as `metarl plot` redraws it.
+    crate::figures::save_figure(&run.path, None, &crate::figures::PlotOptions::default())?;
 
     let counts = finetune::total_counts(&results);
     let (env_steps, gradient_steps) = (counts.env_steps, counts.inner_gradient_steps);
@@ -298,21 +299,24 @@ fn write_curve(run: &RunDir, agg: &Aggregate, seeds: &[u64]) -> Result<()> {
     finetune::write_text(run, "curve.csv", &s)
 }
 
-/// The study's figure: mean success over targets and seeds with the min-max band over seeds.
-pub fn plot(agg: &Aggregate, config: &StudyConfig) -> LineChart {
+/// The study's figure: mean success over targets and seeds with the min-max band over seeds,
+/// from the curve of `curve.csv` ([`crate::figures`] reads it back).
+pub fn plot(curve: &crate::figures::Curve, config: &StudyConfig) -> LineChart {
     LineChart {
-        title: "reach: PPO from random init, test targets".into(),
+        title: "Reach: PPO from random init, test targets".into(),
         x_label: "PPO iteration".into(),
-        y_label: format!(
-            "success rate (deterministic eval, mean of {} seeds, band min-max)",
+        y_label: "success rate".into(),
+        caption: format!(
+            "Success rate of the deterministic policy, mean over the test targets and {} seeds; \
+             band: min-max over seeds. Dashed: the 80 % success threshold.",
             config.seeds.len()
         ),
         series: vec![Series {
             name: "random init".into(),
-            x: agg.iteration.clone(),
-            mean: agg.mean.clone(),
-            lo: agg.seed_min.clone(),
-            hi: agg.seed_max.clone(),
+            x: curve.x.clone(),
+            mean: curve.mean.clone(),
+            lo: curve.lo.clone(),
+            hi: curve.hi.clone(),
         }],
         x_range: Some((0.0, config.iterations as f64)),
         y_range: Some((0.0, 1.0)),
@@ -342,7 +346,10 @@ fn report(config: &StudyConfig, s: &StudySummary) -> String {
         config.ppo.ent_coef
     );
     let _ = writeln!(r, "Success rate: {}.\n", s.success_measure);
-    let _ = writeln!(r, "![success vs iteration](success_vs_iteration.png)\n");
+    let _ = writeln!(
+        r,
+        "![success vs iteration](success_vs_iteration.png) ([SVG](success_vs_iteration.svg))\n"
+    );
     let _ = writeln!(r, "| figure | value |\n| --- | --- |");
     let _ = writeln!(
         r,

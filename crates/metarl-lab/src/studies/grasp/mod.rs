@@ -19,7 +19,7 @@
 //!
 //! The run folder holds `config.toml`, `pretrain.csv` (one row per method, seed and
 //! meta-iteration), `metrics.csv` (one row per method, target, seed and PPO iteration),
-//! `curve.csv` (the aggregated curves), `success_vs_iteration.png`, `summary.json`
+//! `curve.csv` (the aggregated curves), `success_vs_iteration.png` and `.svg`, `summary.json`
 //! ([`GraspSummary`]), `report.md` and `tb/<method>-seed<seed>/` (TensorBoard: fine-tuning
 //! success per PPO iteration, pre-training per meta-iteration). Every file but the wall times
 //! (and the event files' wall-clock stamps) is independent of the thread count.

@@ -3,7 +3,7 @@
 
 use super::config::{GraspConfig, Method, ReportFigures};
 use super::fairness::Fairness;
-use crate::studies::finetune::{Aggregate, SUCCESS_THRESHOLD, fmt_iter};
+use crate::studies::finetune::{SUCCESS_THRESHOLD, fmt_iter};
 use metarl_draw::plot::{LineChart, Series};
 use metarl_meta::Counts;
 use serde::{Deserialize, Serialize};
@@ -140,28 +140,33 @@ pub struct GraspSummary {
 }
 
 /// The report's Figure 2: mean success over test targets and seeds per PPO iteration, one line
-/// per method with its min-max band over seeds.
-pub fn plot(aggs: &[Aggregate], config: &GraspConfig) -> LineChart {
+/// per method with its min-max band over seeds, from the curves of `curve.csv`
+/// ([`crate::figures`] reads them back).
+pub fn plot(curves: &[crate::figures::Curve], config: &GraspConfig) -> LineChart {
     LineChart {
         title: format!(
-            "reach: PPO fine-tuning on {} test targets ({} preset)",
+            "Reach: PPO fine-tuning on {} test targets ({} preset)",
             config.test_targets().map_or(0, |t| t.len()),
             config.preset
         ),
         x_label: "PPO iteration".into(),
-        y_label: format!(
-            "success rate (deterministic eval, mean of {} seeds, band min-max)",
+        y_label: "success rate".into(),
+        caption: format!(
+            "Success rate of the deterministic policy, mean over the test targets and {} seeds; \
+             band: min-max over seeds. Dashed: the 80 % success threshold.",
             config.seeds.len()
         ),
-        series: Method::ALL
+        series: curves
             .iter()
-            .zip(aggs)
-            .map(|(m, a)| Series {
-                name: m.label().into(),
-                x: a.iteration.clone(),
-                mean: a.mean.clone(),
-                lo: a.seed_min.clone(),
-                hi: a.seed_max.clone(),
+            .map(|c| Series {
+                name: Method::ALL
+                    .iter()
+                    .find(|m| m.name() == c.method)
+                    .map_or(c.method.clone(), |m| m.label().into()),
+                x: c.x.clone(),
+                mean: c.mean.clone(),
+                lo: c.lo.clone(),
+                hi: c.hi.clone(),
             })
             .collect(),
         x_range: Some((0.0, config.finetune.iterations as f64)),
@@ -393,7 +398,10 @@ fn report_settings(r: &mut String, config: &GraspConfig, s: &GraspSummary) {
         p.mh_reptile.meta_lr,
     );
     let _ = writeln!(r, "Success rate: {}.\n", s.success_measure);
-    let _ = writeln!(r, "![success vs iteration](success_vs_iteration.png)\n");
+    let _ = writeln!(
+        r,
+        "![success vs iteration](success_vs_iteration.png) ([SVG](success_vs_iteration.svg))\n"
+    );
 }
 
 /// Iterations to 80 % success beside the report's Figure 2.

@@ -4,9 +4,7 @@
 use super::config::task_list;
 use super::config::{GraspConfig, Method};
 use super::fairness::{Fairness, MethodPlan, check_finetune_work, check_plan};
-use super::report::{
-    GraspSummary, IterationsRow, MethodSummary, TimeRow, claims, mean, plot, report,
-};
+use super::report::{GraspSummary, IterationsRow, MethodSummary, TimeRow, claims, mean, report};
 use crate::studies::finetune::{self, Aggregate, SUCCESS_THRESHOLD};
 use metarl_core::Result;
 use metarl_core::validate::Validate;
@@ -436,7 +434,8 @@ fn write_files(
     finetune::write_text(run, "metrics.csv", &metrics)?;
     finetune::write_text(run, "curve.csv", &curve)?;
     write_boards(run, seeds, aggs, pre)?;
-    plot(aggs, config).save_png(&run.file("success_vs_iteration.png"))?;
+    // Drawn from the curve.csv just written, exactly as `metarl plot` redraws it.
+    crate::figures::save_figure(&run.path, None, &crate::figures::PlotOptions::default())?;
     run.write_summary(summary)?;
     finetune::write_text(run, "report.md", &report(config, summary))
 }

@@ -14,7 +14,7 @@
 //!
 //! The run folder holds `config.toml` ([`MorphologyConfig`]), `metrics.csv` (one row per
 //! method, seed and evaluation), `curve.csv` (mean, min, max and std over seeds per method and
-//! evaluation point), `return_vs_steps.png`, `summary.json` ([`MorphologySummary`]) and
+//! evaluation point), `return_vs_steps.png` and `.svg`, `summary.json` ([`MorphologySummary`]) and
 //! `report.md`. While the study runs, `tb/<method>-seed<seed>/` holds one TensorBoard run per
 //! curve (`tensorboard --logdir DIR/tb`): every evaluation as it happens (`eval/return`, per
 //! task `eval/return_task<k>`, `train/episode_return`, and for adapted MQL `adapt/ess`,
@@ -63,7 +63,7 @@ use cells::Cells;
 pub use cells::{CellStatus, POLICY_SUFFIX, run_job, status};
 pub use metarl_records::run::BOARD;
 pub use policy::{CellPolicy, CellSource, LoadedCell, load_cell_policy, load_cell_policy_with};
-pub use report::{aggregate, figure, interim_plot, method_label, plot, seed_claim};
+pub use report::{aggregate, figure, interim_plot, method_label, plot, running_chart, seed_claim};
 use report::{method_result, report, write_curve, write_metrics};
 
 /// Bodies the study runs on.
@@ -759,7 +759,8 @@ fn write_study(
         .collect();
     write_metrics(run, &curves)?;
     write_curve(run, &agg)?;
-    plot(config, &agg).save_png(&run.file("return_vs_steps.png"))?;
+    // Drawn from the curve.csv just written, exactly as `metarl plot` redraws it.
+    crate::figures::save_figure(&run.path, None, &crate::figures::PlotOptions::default())?;
     let summary = MorphologySummary {
         study: "morphology".into(),
         preset: config.preset.clone(),

@@ -5,10 +5,8 @@ use super::{
     JobCurve, MethodCurve, MethodResult, MorphologyConfig, MorphologySummary, load_config, mean,
 };
 use metarl_core::{Error, Result, Task};
-use metarl_draw::canvas::Canvas;
 use metarl_draw::plot::{LineChart, Series};
 use metarl_records::run::RunDir;
-use serde::Deserialize;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -157,8 +155,10 @@ pub fn plot(config: &MorphologyConfig, agg: &[MethodCurve]) -> LineChart {
     LineChart {
         title: format!("{}: {what} (seed 003 Fig. {fig})", config.env),
         x_label: "training env steps".into(),
-        y_label: format!(
-            "eval return (deterministic, {}-step episodes; mean of {} seeds, band min-max)",
+        y_label: "eval return".into(),
+        caption: format!(
+            "Return of the deterministic policy over {}-step evaluation episodes, mean of {} \
+             seeds; band: min-max over seeds.",
             config.max_episode_steps,
             config.seeds.len()
         ),
@@ -179,9 +179,9 @@ pub fn plot(config: &MorphologyConfig, agg: &[MethodCurve]) -> LineChart {
 
 /// The seed's Figure 2 (multitask) or 3 (zeroshot) from studies of one experiment, e.g.
 /// HalfCheetah's and Ant's: one panel per study, left to right in the order given. A finished
-/// study's panel is its own `return_vs_steps.png`, redrawn from its `summary.json`; a study
+/// study's panel is its own figure, redrawn from its `curve.csv` ([`crate::figures`]); a study
 /// still running gets a panel of its curves so far (see [`interim_plot`]).
-pub fn figure(dirs: &[PathBuf]) -> Result<Canvas> {
+pub fn figure(dirs: &[PathBuf]) -> Result<Vec<LineChart>> {
     if dirs.is_empty() {
         return Err(Error::Usage(
             "a figure needs the run folders of studies: --studies DIR,DIR".into(),
@@ -191,31 +191,8 @@ pub fn figure(dirs: &[PathBuf]) -> Result<Canvas> {
     let mut panels = Vec::with_capacity(dirs.len());
     for dir in dirs {
         let config = load_config(dir)?;
-        let path = dir.join("summary.json");
-        let chart = if path.exists() {
-            let text = metarl_core::io::read_to_string(&path)?;
-            let saved: SummaryCurves = serde_json::from_str(&text).map_err(|e| Error::Parse {
-                path: path.clone(),
-                what: format!("not a morphology study summary: {e}"),
-            })?;
-            let curves: Vec<MethodCurve> = saved
-                .curves
-                .into_iter()
-                .map(SummaryCurve::restore)
-                .collect();
-            plot(&config, &curves)
-        } else {
-            let curves = super::cells::curves_so_far(dir)?;
-            if curves.is_empty() {
-                return Err(Error::Usage(format!(
-                    "{}: no cell of the study has checkpointed yet, so there is nothing to draw; \
-                     see `metarl study morphology --status {}`",
-                    dir.display(),
-                    dir.display()
-                )));
-            }
-            interim_plot(&config, &curves)
-        };
+        let opts = crate::figures::PlotOptions::default();
+        let charts = crate::figures::charts(dir, &opts)?;
         match &first {
             None => first = Some((config.experiment.clone(), dir)),
             Some((experiment, d)) if *experiment != config.experiment => {
@@ -230,9 +207,24 @@ pub fn figure(dirs: &[PathBuf]) -> Result<Canvas> {
             }
             Some(_) => {}
         }
-        panels.push(chart.render()?);
+        panels.extend(charts);
     }
-    Ok(Canvas::hstack(&panels, metarl_draw::canvas::BG))
+    Ok(panels)
+}
+
+/// The panel of a study still running (no `curve.csv` yet): [`interim_plot`] of its cells'
+/// curves so far.
+pub fn running_chart(dir: &Path, config: &MorphologyConfig) -> Result<LineChart> {
+    let curves = super::cells::curves_so_far(dir)?;
+    if curves.is_empty() {
+        return Err(Error::Usage(format!(
+            "{}: no cell of the study has checkpointed yet, so there is nothing to draw; \
+             see `metarl study morphology --status {}`",
+            dir.display(),
+            dir.display()
+        )));
+    }
+    Ok(interim_plot(config, &curves))
 }
 
 /// What a panel shows and which of the seed's figures it is.
@@ -257,8 +249,9 @@ pub fn interim_plot(config: &MorphologyConfig, curves: &[JobCurve]) -> LineChart
     let agg: Vec<MethodCurve> = methods.iter().map(|m| aggregate(m, curves)).collect();
     let mut chart = plot(config, &agg);
     chart.title = format!("{}: {}, in progress", config.env, panel_subject(config).0);
-    chart.y_label = format!(
-        "eval return (deterministic, {}-step episodes; mean of the seeds so far, band min-max)",
+    chart.caption = format!(
+        "Return of the deterministic policy over {}-step evaluation episodes, mean of the \
+         seeds so far; band: min-max over them.",
         config.max_episode_steps
     );
     let so_far: Vec<String> = methods
@@ -276,7 +269,7 @@ pub fn interim_plot(config: &MorphologyConfig, curves: &[JobCurve]) -> LineChart
             )
         })
         .collect();
-    chart.x_label = format!("training env steps; so far: {}", so_far.join(", "));
+    chart.caption = format!("{} So far: {}.", chart.caption, so_far.join(", "));
     chart
 }
 
@@ -289,37 +282,6 @@ fn steps_label(steps: u64) -> String {
         format!("{}k", steps / 1000)
     } else {
         steps.to_string()
-    }
-}
-
-/// The aggregated curves of a `summary.json`, read back. JSON has no NaN (`serde_json` writes
-/// it as `null`), so values are read as optional and `null` becomes NaN again.
-#[derive(Deserialize)]
-struct SummaryCurves {
-    curves: Vec<SummaryCurve>,
-}
-
-#[derive(Deserialize)]
-struct SummaryCurve {
-    method: String,
-    env_steps: Vec<u64>,
-    mean: Vec<Option<f64>>,
-    min: Vec<Option<f64>>,
-    max: Vec<Option<f64>>,
-    std: Vec<Option<f64>>,
-}
-
-impl SummaryCurve {
-    fn restore(self) -> MethodCurve {
-        let nan = |v: Vec<Option<f64>>| v.into_iter().map(|x| x.unwrap_or(f64::NAN)).collect();
-        MethodCurve {
-            method: self.method,
-            env_steps: self.env_steps,
-            mean: nan(self.mean),
-            min: nan(self.min),
-            max: nan(self.max),
-            std: nan(self.std),
-        }
     }
 }
 
@@ -401,7 +363,10 @@ fn report_setup(r: &mut String, config: &MorphologyConfig, s: &MorphologySummary
         config.mtppo.ppo.num_steps,
         if config.mtppo.task_id { "yes" } else { "no" }
     );
-    let _ = writeln!(r, "![return vs env steps](return_vs_steps.png)\n");
+    let _ = writeln!(
+        r,
+        "![return vs env steps](return_vs_steps.png) ([SVG](return_vs_steps.svg))\n"
+    );
 }
 
 /// The table of every method's figures.
