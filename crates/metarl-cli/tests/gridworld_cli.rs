@@ -57,6 +57,7 @@ fn help_lists_every_command_with_one_line() {
                 "bench",
                 "meta-train",
                 "study",
+                "plot",
                 "help",
             ],
         ),

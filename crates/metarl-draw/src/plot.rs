@@ -134,8 +134,15 @@ const MARKERS: [Marker; 5] = [
 /// Dash patterns (dash, gap) in nominal pixels; `None` is a solid line.
 const DASHES: [Option<(u32, u32)>; 3] = [None, Some((9, 4)), Some((3, 3))];
 
+/// An RGB colour.
+pub type Rgb = (u8, u8, u8);
+/// A dash pattern (dash, gap) in nominal pixels; `None` is a solid line.
+pub type Dash = Option<(u32, u32)>;
+/// A text box `(x0, y0, x1, y1)` in nominal pixels.
+pub type TextBox = (f64, f64, f64, f64);
+
 /// How series `k` is drawn: colour, dash pattern and marker.
-pub fn style_of(k: usize) -> ((u8, u8, u8), Option<(u32, u32)>, Marker) {
+pub fn style_of(k: usize) -> (Rgb, Dash, Marker) {
     (
         COLORS[k % COLORS.len()],
         DASHES[k % DASHES.len()],
@@ -250,7 +257,7 @@ impl Ranged for TickedAxis {
 #[derive(Clone, Debug, PartialEq)]
 pub struct Layout {
     /// Per series: the text box of its legend name `(x0, y0, x1, y1)`, and its name's lines.
-    pub legend: Vec<((f64, f64, f64, f64), Vec<String>)>,
+    pub legend: Vec<(TextBox, Vec<String>)>,
     /// Caption lines and the y of the top of the first.
     pub caption: (Vec<String>, f64),
     /// Height left for the plot (title, axes and their labels included).
@@ -340,8 +347,9 @@ impl LineChart {
             .collect();
         let caption = font::wrap(&self.caption, CAPTION_SIZE, w - 2.0 * PAD);
         let caption_h = caption.len() as f64 * CAPTION_SIZE * 1.3;
-        // First pass: rows of (entry, x) with their heights.
-        let mut rows: Vec<(Vec<(usize, f64, f64)>, f64)> = Vec::new();
+        // First pass: rows of (entry, x, text width), each with its height.
+        type Row = (Vec<(usize, f64, f64)>, f64);
+        let mut rows: Vec<Row> = Vec::new();
         let mut x = PAD;
         for (k, lines) in entries.iter().enumerate() {
             let text_w = lines

@@ -49,7 +49,8 @@ pub fn draw_q_table(world: &Gridworld, q: &[f64], scale: f64, title: &str, foote
     let mut c = Canvas::new(width, height, canvas::BG);
     let width = width as i64;
     let x_off = (width - w * CELL) / 2;
-    c.text(MARGIN, 8, title, 2, canvas::INK);
+    // High enough that descenders (the q of "q-learning") stay clear of the grid.
+    c.text(MARGIN, 5, title, 2, canvas::INK);
     for r in 0..h {
         for col in 0..w {
             let (x0, y0) = (x_off + col * CELL, HEADER + r * CELL);
