@@ -55,7 +55,7 @@ enum Command {
     /// `metarl study reach-ppo`, `metarl study grasp-reach`, `metarl study morphology`.
     #[command(subcommand)]
     Study(study::StudyCmd),
-    /// Redraw a run's or study's figure from its CSV files: `metarl plot DIR [--output F.svg]`.
+    /// Redraw a run's or study's figure from its CSV files: `metarl plot DIR`.
     Plot(plot::PlotArgs),
 }
 
