@@ -249,10 +249,10 @@ impl Canvas {
             }
             let i = py as usize * self.width + px as usize;
             let under = self.pixels[i];
+            // The light typeface's thin strokes rarely cover a whole pixel at 11 px; boosting
+            // coverage keeps small print as dark as the old bitmap font.
+            let cov = (cov * 1.5).min(1.0);
             if color == INK && (under == BG || under == WHITE || TEXT_SHADES.contains(&under)) {
-                // The light typeface's thin strokes rarely cover a whole pixel at 11 px;
-                // boosting coverage keeps small print as dark as the old bitmap font.
-                let cov = (cov * 1.5).min(1.0);
                 let level = (cov * (TEXT_SHADES.len() + 1) as f32).round() as usize;
                 let have = TEXT_SHADES
                     .iter()
@@ -264,7 +264,7 @@ impl Canvas {
                 } else if level > have {
                     self.pixels[i] = TEXT_SHADES[level - 1];
                 }
-            } else if cov >= 0.4 {
+            } else if cov >= 0.5 {
                 self.pixels[i] = color;
             }
         });

@@ -123,7 +123,8 @@ fn draw_cell(
         draw_bonus_outline(c, x0, y0);
     }
     if cell == Cell::Start {
-        c.text(x0 + 4, y0 + 4, "S", 1, canvas::INK);
+        // Large enough to read on a coloured cell, small enough to stay in the corner.
+        c.text(x0 + 4, y0 + 4, "S", 2, canvas::INK);
     }
     draw_greedy_arrow(c, row, x0, y0);
 }

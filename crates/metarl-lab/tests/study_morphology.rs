@@ -245,12 +245,13 @@ fn a_study_killed_mid_cell_resumes_to_the_same_files() {
         assert_eq!(s.x, [0.0, 384.0], "{}", s.name);
     }
     assert!(chart.title.ends_with("in progress"), "{}", chart.title);
+    // How far each method is goes in the caption under the chart.
     assert!(
-        chart.x_label.ends_with(
-            "so far: MT-PPO 2/2 seeds to 384, MQL 2/2 seeds to 384, TD3-context 2/2 seeds to 384"
+        chart.caption.ends_with(
+            "So far: MT-PPO 2/2 seeds to 384, MQL 2/2 seeds to 384, TD3-context 2/2 seeds to 384."
         ),
         "{}",
-        chart.x_label
+        chart.caption
     );
     let want = metarl_draw::plot::render_svg(std::slice::from_ref(&chart)).unwrap();
     let fig = morphology::figure(std::slice::from_ref(&cut)).unwrap();
