@@ -8,6 +8,7 @@ mod env_cmd;
 mod gridworld;
 mod meta_train;
 mod morphology;
+mod plot;
 mod study;
 mod train;
 
@@ -65,6 +66,8 @@ enum Command {
         #[arg(value_enum)]
         shell: clap_complete::Shell,
     },
+    /// Redraw a run's or study's figure from its CSV files: `metarl plot DIR`.
+    Plot(plot::PlotArgs),
 }
 
 /// How results are printed.
@@ -100,6 +103,7 @@ fn main() -> ExitCode {
             clap_complete::generate(shell, &mut Cli::command(), "metarl", &mut std::io::stdout());
             Ok(())
         }
+        Command::Plot(args) => plot::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -58,6 +58,7 @@ fn help_lists_every_command_with_one_line() {
                 "meta-train",
                 "study",
                 "completions",
+                "plot",
                 "help",
             ],
         ),
