@@ -294,7 +294,7 @@ fn tiny_study(env: &str, out: &Path, extra: &[&str], cwd: &Path) {
         "--experiment",
         "zeroshot",
         "--preset",
-        "tiny",
+        "smoke",
         "--seeds",
         "1",
         "--quiet",

@@ -37,7 +37,7 @@ fn goal(x: f64, y: f64) -> Task {
 
 #[test]
 fn mtppo_learns_in_the_study_and_results_do_not_depend_on_threads() {
-    let mut c = MorphologyConfig::preset("tiny", "half-cheetah", "multitask").unwrap();
+    let mut c = MorphologyConfig::preset("smoke", "half-cheetah", "multitask").unwrap();
     c.seeds = vec![1, 2];
     c.methods = vec!["mtppo".into()];
     c.total_steps = 24576;
@@ -147,7 +147,7 @@ fn assert_same_study(a: &Path, b: &Path) {
 
 #[test]
 fn a_cell_killed_before_its_first_checkpoint_shows_as_started_and_starts_over() {
-    let mut c = MorphologyConfig::preset("tiny", "half-cheetah", "zeroshot").unwrap();
+    let mut c = MorphologyConfig::preset("smoke", "half-cheetah", "zeroshot").unwrap();
     c.seeds = vec![1];
     c.total_steps = 768;
     let split = TaskSplit::zeroshot(vec![goal(0.4, 0.3), goal(-0.3, 0.4)], goal(0.1, 0.5));
@@ -183,7 +183,7 @@ fn a_cell_killed_before_its_first_checkpoint_shows_as_started_and_starts_over() 
 
 #[test]
 fn a_study_killed_mid_cell_resumes_to_the_same_files() {
-    let mut c = MorphologyConfig::preset("tiny", "half-cheetah", "zeroshot").unwrap();
+    let mut c = MorphologyConfig::preset("smoke", "half-cheetah", "zeroshot").unwrap();
     c.seeds = vec![1, 2];
     c.total_steps = 1152;
     let split = TaskSplit::zeroshot(vec![goal(0.4, 0.3), goal(-0.3, 0.4)], goal(0.1, 0.5));
@@ -384,7 +384,7 @@ fn values(ev: &metarl_records::tensorboard::EventFile) -> Vec<(String, i64, f32)
 
 #[test]
 fn tensorboard_runs_follow_the_curves_through_kills_and_resumes() {
-    let mut c = MorphologyConfig::preset("tiny", "half-cheetah", "zeroshot").unwrap();
+    let mut c = MorphologyConfig::preset("smoke", "half-cheetah", "zeroshot").unwrap();
     c.seeds = vec![1];
     c.total_steps = 1152;
     let split = TaskSplit::zeroshot(vec![goal(0.4, 0.3), goal(-0.3, 0.4)], goal(0.1, 0.5));
@@ -484,7 +484,7 @@ fn configs_are_checked_before_work() {
     assert!(e.to_string().contains("fewshot"), "{e}");
     let e = MorphologyConfig::preset("huge", "ant", "zeroshot").unwrap_err();
     assert!(e.to_string().contains("quick, paper, smoke"), "{e}");
-    let mut c = MorphologyConfig::preset("tiny", "ant", "zeroshot").unwrap();
+    let mut c = MorphologyConfig::preset("smoke", "ant", "zeroshot").unwrap();
     c.mtppo.task_id = true;
     let d = tmp("bad");
     let e = morphology::run_with(
@@ -496,7 +496,7 @@ fn configs_are_checked_before_work() {
     .unwrap_err();
     assert!(e.to_string().contains("mtppo.task_id"), "{e}");
     assert!(!d.exists());
-    let mut c = MorphologyConfig::preset("tiny", "ant", "zeroshot").unwrap();
+    let mut c = MorphologyConfig::preset("smoke", "ant", "zeroshot").unwrap();
     c.methods = vec!["sac".into()];
     use metarl_core::validate::Validate;
     assert!(c.validate().unwrap_err().to_string().contains("sac"));
@@ -516,7 +516,7 @@ fn configs_are_checked_before_work() {
 #[test]
 fn tiny_zeroshot_on_the_cheetah_runs_on_the_seed_variants() {
     use metarl_envs::mujoco::{BodyKind, tasks::zero_shot_split};
-    let c = MorphologyConfig::preset("tiny", "half-cheetah", "zeroshot").unwrap();
+    let c = MorphologyConfig::preset("smoke", "half-cheetah", "zeroshot").unwrap();
     let d = tmp("cheetah");
     let s = morphology::run(&c, &opts(&d, 2)).unwrap();
     let (train, held) = zero_shot_split(BodyKind::HalfCheetah);
@@ -566,7 +566,7 @@ fn tiny_zeroshot_on_the_cheetah_runs_on_the_seed_variants() {
 
 #[test]
 fn the_mql_bench_counts_its_steps_and_fingerprints_the_result() {
-    let c = MorphologyConfig::preset("tiny", "half-cheetah", "multitask").unwrap();
+    let c = MorphologyConfig::preset("smoke", "half-cheetah", "multitask").unwrap();
     let split = TaskSplit::multitask(vec![goal(0.4, 0.3), goal(-0.3, 0.4), goal(0.1, 0.5)]);
     let a = morphology::bench_mql(&c, &split, &nav, 60).unwrap();
     assert_eq!(a.steps, 60);
