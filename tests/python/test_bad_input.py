@@ -19,14 +19,21 @@ def cli_error(metarl_bin, *args, cwd):
 
 
 def test_unknown_env_name_has_the_cli_message(metarl_bin, tmp_path):
-    msg = cli_error(metarl_bin, "train", "ppo", "--env", "hopper", cwd=tmp_path)
-    with pytest.raises(ValueError) as e:
-        metarl.make("hopper")
-    assert str(e.value) == msg
-    assert "hopper" in msg and "reach" in msg
-    with pytest.raises(ValueError) as e:
-        metarl.make_vec("hopper", 2)
-    assert str(e.value) == msg
+    # The CLI's `--env` is a list of possible values (so --help and completion offer them):
+    # clap refuses an unknown name and lists the registry; Python refuses it with the
+    # library's message. Both name the value and the same set of environments.
+    p = run(metarl_bin, "train", "ppo", "--env", "hopper", cwd=tmp_path)
+    assert p.returncode == 2, p.stderr
+    assert "invalid value 'hopper' for '--env" in p.stderr, p.stderr
+    listed = p.stderr.split("[possible values: ", 1)[1].split("]", 1)[0].split(", ")
+    for make in (lambda: metarl.make("hopper"), lambda: metarl.make_vec("hopper", 2)):
+        with pytest.raises(ValueError) as e:
+            make()
+        msg = str(e.value)
+        assert "hopper" in msg, msg
+        allowed = msg.split("(allowed: ", 1)[1].split(")", 1)[0].split(", ")
+        assert allowed == listed, (allowed, listed)
+    assert "reach" in listed
 
 
 def test_bad_env_options_have_the_cli_message(metarl_bin, tmp_path):

@@ -1,11 +1,12 @@
 //! `metarl plot DIR`: redraws a run's or a study's figure from the CSV files in its folder
-//! ([`metarl_lab::figures`]), so a figure can be restyled, smoothed or put on another x axis
+//! ([`metarl_lab::redraw`]), so a figure can be restyled, smoothed or put on another x axis
 //! without rerunning anything. The studies draw their own figures through the same code.
 
 use crate::{Format, print_json};
 use clap::{Args, ValueEnum};
 use metarl_core::{Error, Result};
-use metarl_lab::figures::{self, PlotOptions, XAxis};
+use metarl_lab::figures::{PlotOptions, XAxis};
+use metarl_lab::redraw;
 use std::path::PathBuf;
 
 /// What the x axis counts.
@@ -55,8 +56,8 @@ pub fn run(a: PlotArgs) -> Result<()> {
         }),
         smooth: a.smooth,
     };
-    let kind = figures::kind(&a.dir)?;
-    let written = figures::save_figure(&a.dir, a.output.as_deref(), &opts)?;
+    let kind = redraw::kind(&a.dir)?;
+    let written = redraw::save_figure(&a.dir, a.output.as_deref(), &opts)?;
     match a.format {
         Format::Json => print_json(&serde_json::json!({
             "dir": a.dir,

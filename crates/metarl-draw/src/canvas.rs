@@ -358,7 +358,9 @@ impl GifWriter {
     /// Finishes the file and moves it into place.
     pub fn finish(self) -> Result<()> {
         let GifWriter { encoder, path, .. } = self;
-        let inner = encoder.into_inner().map_err(|e| Error::io(&path, e))?;
+        let inner = encoder
+            .into_inner()
+            .map_err(|e| Error::Other(format!("GIF {}: {e}", path.display())))?;
         let file = inner
             .into_inner()
             .map_err(|e| Error::io(&path, e.into_error()))?;

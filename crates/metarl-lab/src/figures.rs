@@ -1,17 +1,16 @@
-//! Figures redrawn from a folder's CSV files alone (`metarl plot`), and the one code path by
-//! which the studies draw their own figures: a study writes its `curve.csv`, then draws it
-//! through [`save_figure`], so restyling a figure never needs a rerun.
-//!
-//! What a folder is comes from its `config.toml`: a `metarl train` run (`algo`), a
-//! morphology study (`experiment`), a grasp-reach study (`pretrain`) or a reach-ppo study
-//! (`tasks` and `iterations`).
+//! What every figure drawn from CSV files shares: reading `curve.csv` / `metrics.csv`
+//! ([`Table`], [`read_curves`]), the redraw options ([`PlotOptions`]: x axis, smoothing),
+//! and saving ([`save`]). Each study builds its chart from its own folder with these and
+//! draws it when it finishes; [`crate::redraw`] (what `metarl plot` runs) recognises a folder
+//! and calls the same builders, so restyling a figure never needs a rerun. This module knows
+//! no study: studies depend on it, not the other way round.
 
-use crate::studies::grasp::GraspConfig;
-use crate::studies::morphology::{self, MethodCurve};
-use crate::studies::reach::StudyConfig;
 use metarl_core::{Error, Result};
 use metarl_draw::plot::{self, LineChart, Series};
 use std::path::{Path, PathBuf};
+
+/// A `metarl train` run's figure, in its folder (its SVG beside it).
+pub const RUN_FIGURE: &str = "figure.png";
 
 /// What the x axis counts.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -42,75 +41,9 @@ pub struct PlotOptions {
     pub smooth: Option<usize>,
 }
 
-/// The kinds of folder [`charts`] can draw.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Kind {
-    /// A `metarl train` run.
-    Run,
-    /// `metarl study grasp-reach`.
-    GraspReach,
-    /// `metarl study morphology`.
-    Morphology,
-    /// `metarl study reach-ppo`.
-    ReachPpo,
-}
-
-impl Kind {
-    /// The name users know it by (`run`, `grasp-reach`, `morphology`, `reach-ppo`).
-    pub fn name(self) -> &'static str {
-        match self {
-            Kind::Run => "run",
-            Kind::GraspReach => "grasp-reach",
-            Kind::Morphology => "morphology",
-            Kind::ReachPpo => "reach-ppo",
-        }
-    }
-}
-
-/// What kind of folder `dir` is, from the keys of its `config.toml`.
-pub fn kind(dir: &Path) -> Result<Kind> {
-    let path = dir.join("config.toml");
-    if !path.is_file() {
-        return Err(Error::Usage(format!(
-            "{} is not a run or study folder (no config.toml); `metarl plot` draws the folder \
-             of a `metarl train` run or of a grasp-reach, morphology or reach-ppo study",
-            dir.display()
-        )));
-    }
-    let text = metarl_core::io::read_to_string(&path)?;
-    let table: toml::Table = toml::from_str(&text).map_err(|e| Error::Parse {
-        path: path.clone(),
-        what: e.to_string(),
-    })?;
-    let has = |k: &str| table.contains_key(k);
-    Ok(if has("algo") {
-        Kind::Run
-    } else if has("experiment") {
-        Kind::Morphology
-    } else if has("pretrain") {
-        Kind::GraspReach
-    } else if has("tasks") && has("iterations") {
-        Kind::ReachPpo
-    } else {
-        return Err(Error::Usage(format!(
-            "{}: a config.toml of no run or study `metarl plot` knows (a `metarl train` run, \
-             or a grasp-reach, morphology or reach-ppo study)",
-            dir.display()
-        )));
-    })
-}
-
-/// The file a folder's own figure is saved as (its SVG goes beside it).
-pub fn default_output(dir: &Path, kind: Kind) -> PathBuf {
-    dir.join(match kind {
-        Kind::Run => "figure.png",
-        Kind::Morphology => "return_vs_steps.png",
-        Kind::GraspReach | Kind::ReachPpo => "success_vs_iteration.png",
-    })
-}
-
-/// The folder's figure as charts (one; a study's combined figure is [`morphology::figure`]).
-pub fn charts(dir: &Path, opts: &PlotOptions) -> Result<Vec<LineChart>> {
+/// Applies the options every figure takes after its builder: `--smooth N` (`N = 0` is an
+/// error; 1 is the raw curves).
+pub fn finish(mut chart: LineChart, opts: &PlotOptions) -> Result<LineChart> {
     if opts.smooth == Some(0) {
         return Err(Error::invalid(
             "--smooth",
@@ -118,21 +51,6 @@ pub fn charts(dir: &Path, opts: &PlotOptions) -> Result<Vec<LineChart>> {
             "a window of at least 1 point",
         ));
     }
-    let mut chart = match kind(dir)? {
-        Kind::Run => run_chart(dir, opts.x.unwrap_or(XAxis::Steps))?,
-        Kind::GraspReach => grasp_chart(dir, opts.x.unwrap_or(XAxis::Iterations))?,
-        Kind::ReachPpo => reach_chart(dir, opts.x.unwrap_or(XAxis::Iterations))?,
-        Kind::Morphology => {
-            if opts.x == Some(XAxis::Iterations) {
-                return Err(Error::invalid(
-                    "--x",
-                    "iterations",
-                    "steps (a morphology study evaluates every eval_every env steps)",
-                ));
-            }
-            morphology_chart(dir)?
-        }
-    };
     if let Some(n) = opts.smooth.filter(|&n| n > 1) {
         for s in &mut chart.series {
             s.mean = moving_average(&s.mean, n);
@@ -144,19 +62,18 @@ pub fn charts(dir: &Path, opts: &PlotOptions) -> Result<Vec<LineChart>> {
             chart.caption
         );
     }
-    Ok(vec![chart])
+    Ok(chart)
 }
 
-/// Draws the folder's figure into `output` (format by extension), or, without one, into its
-/// own figure path as PNG and SVG; returns the files written.
-pub fn save_figure(dir: &Path, output: Option<&Path>, opts: &PlotOptions) -> Result<Vec<PathBuf>> {
-    let charts = charts(dir, opts)?;
+/// Saves `charts` into `output` (format by extension), or, without one, as PNG and SVG at
+/// `own` (the folder's own figure path); returns the files written.
+pub fn save(charts: &[LineChart], output: Option<&Path>, own: &Path) -> Result<Vec<PathBuf>> {
     match output {
         Some(path) => {
-            plot::save(&charts, path)?;
+            plot::save(charts, path)?;
             Ok(vec![path.to_path_buf()])
         }
-        None => Ok(plot::save_png_and_svg(&charts, &default_output(dir, kind(dir)?))?.to_vec()),
+        None => Ok(plot::save_png_and_svg(charts, own)?.to_vec()),
     }
 }
 
@@ -179,14 +96,15 @@ pub fn moving_average(v: &[f64], n: usize) -> Vec<f64> {
 }
 
 /// A CSV file's header and rows (the files metarl writes: no quoting, no commas in fields).
-struct Table {
+pub struct Table {
     path: PathBuf,
     header: Vec<String>,
     rows: Vec<Vec<String>>,
 }
 
 impl Table {
-    fn read(path: &Path) -> Result<Table> {
+    /// Reads `path` whole.
+    pub fn read(path: &Path) -> Result<Table> {
         let text = metarl_core::io::read_to_string(path)?;
         let mut lines = text.lines().filter(|l| !l.trim().is_empty());
         let header: Vec<String> = lines
@@ -219,7 +137,7 @@ impl Table {
     }
 
     /// A column as numbers; empty, `nan` and `NaN` cells are NaN.
-    fn numbers(&self, name: &str) -> Result<Vec<f64>> {
+    pub fn numbers(&self, name: &str) -> Result<Vec<f64>> {
         let i = self.index(name)?;
         self.rows
             .iter()
@@ -237,7 +155,8 @@ impl Table {
             .collect()
     }
 
-    fn strings(&self, name: &str) -> Result<Vec<String>> {
+    /// A column as text.
+    pub fn strings(&self, name: &str) -> Result<Vec<String>> {
         let i = self.index(name)?;
         Ok(self
             .rows
@@ -264,7 +183,7 @@ pub struct Curve {
 
 /// The curves of a `curve.csv`, per method in order of first appearance (one unnamed curve
 /// without a `method` column).
-fn read_curves(path: &Path, x: &str, lo: &str, hi: &str) -> Result<Vec<Curve>> {
+pub fn read_curves(path: &Path, x: &str, lo: &str, hi: &str) -> Result<Vec<Curve>> {
     let t = Table::read(path)?;
     let methods = if t.header.iter().any(|h| h == "method") {
         t.strings("method")?
@@ -298,7 +217,8 @@ fn read_curves(path: &Path, x: &str, lo: &str, hi: &str) -> Result<Vec<Curve>> {
     Ok(curves)
 }
 
-fn load<T: serde::de::DeserializeOwned>(dir: &Path, what: &str) -> Result<T> {
+/// `dir/config.toml` as a `what` config.
+pub fn load<T: serde::de::DeserializeOwned>(dir: &Path, what: &str) -> Result<T> {
     let path = dir.join("config.toml");
     let text = metarl_core::io::read_to_string(&path)?;
     toml::from_str(&text).map_err(|e| Error::Parse {
@@ -308,84 +228,14 @@ fn load<T: serde::de::DeserializeOwned>(dir: &Path, what: &str) -> Result<T> {
 }
 
 /// Rescales iteration abscissae to env steps (`per` samples per iteration).
-fn to_steps(curves: &mut [Curve], per: f64) {
+pub fn to_steps(curves: &mut [Curve], per: f64) {
     for c in curves {
         c.x.iter_mut().for_each(|x| *x *= per);
     }
 }
 
-fn grasp_chart(dir: &Path, x: XAxis) -> Result<LineChart> {
-    let config: GraspConfig = load(dir, "grasp-reach study")?;
-    let mut curves = read_curves(&dir.join("curve.csv"), "iteration", "seed_min", "seed_max")?;
-    let mut chart = crate::studies::grasp::plot(&curves, &config);
-    if x == XAxis::Steps {
-        let per = (config.num_envs * config.ppo.num_steps) as f64;
-        to_steps(&mut curves, per);
-        chart = crate::studies::grasp::plot(&curves, &config);
-        chart.x_label = "fine-tuning env steps (per target)".into();
-        chart.x_range = Some((0.0, config.finetune.iterations as f64 * per));
-    }
-    Ok(chart)
-}
-
-fn reach_chart(dir: &Path, x: XAxis) -> Result<LineChart> {
-    let config: StudyConfig = load(dir, "reach-ppo study")?;
-    let mut curves = read_curves(&dir.join("curve.csv"), "iteration", "seed_min", "seed_max")?;
-    let curve = curves.first_mut().ok_or_else(|| Error::Parse {
-        path: dir.join("curve.csv"),
-        what: "no rows".into(),
-    })?;
-    let mut chart = crate::studies::reach::plot(curve, &config);
-    if x == XAxis::Steps {
-        let per = (config.num_envs * config.ppo.num_steps) as f64;
-        to_steps(std::slice::from_mut(curve), per);
-        chart = crate::studies::reach::plot(curve, &config);
-        chart.x_label = "env steps (per target)".into();
-        chart.x_range = Some((0.0, config.iterations as f64 * per));
-    }
-    Ok(chart)
-}
-
-/// A finished morphology study's curves from `curve.csv`; a running one's from its cells.
-fn morphology_chart(dir: &Path) -> Result<LineChart> {
-    let config = morphology::load_config(dir)?;
-    let path = dir.join("curve.csv");
-    if !path.exists() {
-        return morphology::running_chart(dir, &config);
-    }
-    let t = Table::read(&path)?;
-    let methods = t.strings("method")?;
-    let cols = [
-        t.numbers("mean")?,
-        t.numbers("min")?,
-        t.numbers("max")?,
-        t.numbers("std")?,
-    ];
-    let steps = t.numbers("env_steps")?;
-    let mut curves: Vec<MethodCurve> = Vec::new();
-    for (r, m) in methods.iter().enumerate() {
-        if curves.last().is_none_or(|c| &c.method != m) {
-            curves.push(MethodCurve {
-                method: m.clone(),
-                env_steps: Vec::new(),
-                mean: Vec::new(),
-                min: Vec::new(),
-                max: Vec::new(),
-                std: Vec::new(),
-            });
-        }
-        let c = curves.last_mut().expect("just pushed");
-        c.env_steps.push(steps[r] as u64);
-        c.mean.push(cols[0][r]);
-        c.min.push(cols[1][r]);
-        c.max.push(cols[2][r]);
-        c.std.push(cols[3][r]);
-    }
-    Ok(morphology::plot(&config, &curves))
-}
-
 /// A `metarl train` run: the training episodes' return per `metrics.csv` row.
-fn run_chart(dir: &Path, x: XAxis) -> Result<LineChart> {
+pub fn run_chart(dir: &Path, x: XAxis) -> Result<LineChart> {
     let config = crate::runs::train::load_config(dir)?;
     let t = Table::read(&dir.join("metrics.csv"))?;
     let xs = match x {

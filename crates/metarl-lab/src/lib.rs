@@ -12,9 +12,12 @@
 //!   grasp-reach`, the Team Grasp report's comparison) and [`studies::morphology`] (`metarl
 //!   study morphology`, MQL vs MT-PPO on leg-scaled MuJoCo bodies), with the fine-tuning stage
 //!   the two reach studies share in [`studies::finetune`];
-//! - [`figures`]: every run's and study's figure redrawn from its CSV files (`metarl plot`,
-//!   and the studies' own figures).
+//! - [`figures`]: what every figure drawn from CSV files shares (reading curves, smoothing,
+//!   saving PNG and SVG); the studies draw their own figures with it;
+//! - [`redraw`]: `metarl plot DIR`, which recognises a run or study folder and redraws its
+//!   figure with the builder the study itself uses.
 
 pub mod figures;
+pub mod redraw;
 pub mod runs;
 pub mod studies;

@@ -75,7 +75,7 @@ fn png_is_twice_the_nominal_size_and_bands_blend() {
         std::fs::File::open(&png_path).unwrap(),
     ));
     let mut reader = decoder.read_info().unwrap();
-    let mut buf = vec![0; reader.output_buffer_size()];
+    let mut buf = vec![0; reader.output_buffer_size().expect("frame fits in memory")];
     let info = reader.next_frame(&mut buf).unwrap();
     assert_eq!((info.width, info.height), (1600, 1000));
     assert_eq!(info.color_type, png::ColorType::Rgb);

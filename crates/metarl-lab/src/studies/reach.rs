@@ -16,6 +16,7 @@
 //! `summary.json` ([`StudySummary`]), `report.md` and `tb/ppo-seed<seed>/` (TensorBoard: the
 //! seed's success per PPO iteration, `eval/success`).
 
+use crate::figures::{self, XAxis};
 use crate::studies::finetune::{self, fmt_iter};
 pub use crate::studies::finetune::{
     Aggregate, REPORT_SEEDS, RunCurve, SUCCESS_THRESHOLD, aggregate, first_reaching,
@@ -32,6 +33,9 @@ use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
+
+/// The study's own figure, in its folder (its SVG beside it).
+pub const FIGURE: &str = "success_vs_iteration.png";
 /// Names of the presets.
 pub const PRESETS: [&str; 3] = ["quick", "paper", "smoke"];
 
@@ -239,13 +243,7 @@ pub fn run(config: &StudyConfig, opts: &RunOptions) -> Result<StudySummary> {
     // results[s * T + t] belongs to seed s, target t.
     let nt = targets.len();
     let agg = aggregate(&finetune::curves(&results, config.seeds.len(), nt));
-    write_metrics(&run, config, &targets, &results)?;
-    write_curve(&run, &agg, &config.seeds)?;
-    for (&seed, success) in config.seeds.iter().zip(&agg.per_seed) {
-        finetune::seed_board(&run, "ppo", seed, success)?.flush()?;
-    }
-    // Drawn from the curve.csv just written, exactly as `metarl plot` redraws it.
-    crate::figures::save_figure(&run.path, None, &crate::figures::PlotOptions::default())?;
+    write_outputs(&run, config, &targets, &results, &agg)?;
 
     let counts = finetune::total_counts(&results);
     let (env_steps, gradient_steps) = (counts.env_steps, counts.inner_gradient_steps);
@@ -282,6 +280,26 @@ pub fn run(config: &StudyConfig, opts: &RunOptions) -> Result<StudySummary> {
     Ok(summary)
 }
 
+/// The study's files from its results: `metrics.csv`, `curve.csv`, one TensorBoard run per
+/// seed, and the figure, drawn from the `curve.csv` just written exactly as `metarl plot`
+/// redraws it.
+fn write_outputs(
+    run: &RunDir,
+    config: &StudyConfig,
+    targets: &[Vec3],
+    results: &[JobResult],
+    agg: &Aggregate,
+) -> Result<()> {
+    write_metrics(run, config, targets, results)?;
+    write_curve(run, agg, &config.seeds)?;
+    for (&seed, success) in config.seeds.iter().zip(&agg.per_seed) {
+        finetune::seed_board(run, "ppo", seed, success)?.flush()?;
+    }
+    let chart = chart(&run.path, XAxis::Iterations)?;
+    figures::save(&[chart], None, &run.path.join(FIGURE))?;
+    Ok(())
+}
+
 fn write_metrics(
     run: &RunDir,
     config: &StudyConfig,
@@ -301,7 +319,7 @@ fn write_curve(run: &RunDir, agg: &Aggregate, seeds: &[u64]) -> Result<()> {
 
 /// The study's figure: mean success over targets and seeds with the min-max band over seeds,
 /// from the curve of `curve.csv` ([`crate::figures`] reads it back).
-pub fn plot(curve: &crate::figures::Curve, config: &StudyConfig) -> LineChart {
+pub fn plot(curve: &figures::Curve, config: &StudyConfig) -> LineChart {
     LineChart {
         title: "Reach: PPO from random init, test targets".into(),
         x_label: "PPO iteration".into(),
@@ -416,6 +434,28 @@ impl crate::studies::Study for ReachPpo {
     fn run_dir(summary: &StudySummary) -> &Path {
         &summary.run_dir
     }
+}
+
+/// The study's figure from its folder's `config.toml` and `curve.csv` (x in iterations, or
+/// env steps per target): what the study draws when it finishes and what `metarl plot`
+/// redraws.
+pub fn chart(dir: &Path, x: XAxis) -> Result<LineChart> {
+    let config: StudyConfig = figures::load(dir, "reach-ppo study")?;
+    let mut curves =
+        figures::read_curves(&dir.join("curve.csv"), "iteration", "seed_min", "seed_max")?;
+    let curve = curves.first_mut().ok_or_else(|| Error::Parse {
+        path: dir.join("curve.csv"),
+        what: "no rows".into(),
+    })?;
+    let mut chart = plot(curve, &config);
+    if x == XAxis::Steps {
+        let per = (config.num_envs * config.ppo.num_steps) as f64;
+        figures::to_steps(std::slice::from_mut(curve), per);
+        chart = plot(curve, &config);
+        chart.x_label = "env steps (per target)".into();
+        chart.x_range = Some((0.0, config.iterations as f64 * per));
+    }
+    Ok(chart)
 }
 
 #[cfg(test)]

@@ -3,12 +3,17 @@
 
 use super::config::{GraspConfig, Method, ReportFigures};
 use super::fairness::Fairness;
+use crate::figures::{self, XAxis};
 use crate::studies::finetune::{SUCCESS_THRESHOLD, fmt_iter};
+use metarl_core::Result;
 use metarl_draw::plot::{LineChart, Series};
 use metarl_meta::Counts;
 use serde::{Deserialize, Serialize};
 use std::fmt::Write as _;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+
+/// The study's own figure, in its folder (its SVG beside it).
+pub const FIGURE: &str = "success_vs_iteration.png";
 
 /// One method's figures in `summary.json`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -142,7 +147,7 @@ pub struct GraspSummary {
 /// The report's Figure 2: mean success over test targets and seeds per PPO iteration, one line
 /// per method with its min-max band over seeds, from the curves of `curve.csv`
 /// ([`crate::figures`] reads them back).
-pub fn plot(curves: &[crate::figures::Curve], config: &GraspConfig) -> LineChart {
+pub fn plot(curves: &[figures::Curve], config: &GraspConfig) -> LineChart {
     LineChart {
         title: format!(
             "Reach: PPO fine-tuning on {} test targets ({} preset)",
@@ -547,4 +552,22 @@ fn report_claims(r: &mut String, s: &GraspSummary) {
 /// Mean of `v` (0 for an empty list).
 pub(super) fn mean(v: &[f64]) -> f64 {
     v.iter().sum::<f64>() / v.len().max(1) as f64
+}
+
+/// The study's figure from its folder's `config.toml` and `curve.csv` (x in fine-tuning
+/// iterations, or env steps per target): what the study draws when it finishes and what
+/// `metarl plot` redraws.
+pub fn chart(dir: &Path, x: XAxis) -> Result<LineChart> {
+    let config: GraspConfig = figures::load(dir, "grasp-reach study")?;
+    let mut curves =
+        figures::read_curves(&dir.join("curve.csv"), "iteration", "seed_min", "seed_max")?;
+    let mut chart = plot(&curves, &config);
+    if x == XAxis::Steps {
+        let per = (config.num_envs * config.ppo.num_steps) as f64;
+        figures::to_steps(&mut curves, per);
+        chart = plot(&curves, &config);
+        chart.x_label = "fine-tuning env steps (per target)".into();
+        chart.x_range = Some((0.0, config.finetune.iterations as f64 * per));
+    }
+    Ok(chart)
 }

@@ -435,7 +435,8 @@ fn write_files(
     finetune::write_text(run, "curve.csv", &curve)?;
     write_boards(run, seeds, aggs, pre)?;
     // Drawn from the curve.csv just written, exactly as `metarl plot` redraws it.
-    crate::figures::save_figure(&run.path, None, &crate::figures::PlotOptions::default())?;
+    let chart = super::chart(&run.path, crate::figures::XAxis::Iterations)?;
+    crate::figures::save(&[chart], None, &run.path.join(super::FIGURE))?;
     run.write_summary(summary)?;
     finetune::write_text(run, "report.md", &report(config, summary))
 }

@@ -63,7 +63,9 @@ use cells::Cells;
 pub use cells::{CellStatus, POLICY_SUFFIX, run_job, status};
 pub use metarl_records::run::BOARD;
 pub use policy::{CellPolicy, CellSource, LoadedCell, load_cell_policy, load_cell_policy_with};
-pub use report::{aggregate, figure, interim_plot, method_label, plot, running_chart, seed_claim};
+pub use report::{
+    FIGURE, aggregate, chart, figure, interim_plot, method_label, plot, running_chart, seed_claim,
+};
 use report::{method_result, report, write_curve, write_metrics};
 
 /// Bodies the study runs on.
@@ -765,7 +767,7 @@ fn write_study(
     write_metrics(run, &curves)?;
     write_curve(run, &agg)?;
     // Drawn from the curve.csv just written, exactly as `metarl plot` redraws it.
-    crate::figures::save_figure(&run.path, None, &crate::figures::PlotOptions::default())?;
+    crate::figures::save(&[chart(&run.path)?], None, &run.path.join(FIGURE))?;
     let summary = MorphologySummary {
         study: "morphology".into(),
         preset: config.preset.clone(),

@@ -4,11 +4,15 @@
 use super::{
     JobCurve, MethodCurve, MethodResult, MorphologyConfig, MorphologySummary, load_config, mean,
 };
+use crate::figures;
 use metarl_core::{Error, Result, Task};
 use metarl_draw::plot::{LineChart, Series};
 use metarl_records::run::RunDir;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
+
+/// The study's own figure, in its folder (its SVG beside it).
+pub const FIGURE: &str = "return_vs_steps.png";
 
 /// Mean and spread over seeds of `method`'s curves (points matched by index; every seed of a
 /// method has the same evaluation steps).
@@ -191,8 +195,7 @@ pub fn figure(dirs: &[PathBuf]) -> Result<Vec<LineChart>> {
     let mut panels = Vec::with_capacity(dirs.len());
     for dir in dirs {
         let config = load_config(dir)?;
-        let opts = crate::figures::PlotOptions::default();
-        let charts = crate::figures::charts(dir, &opts)?;
+        let charts = [chart(dir)?];
         match &first {
             None => first = Some((config.experiment.clone(), dir)),
             Some((experiment, d)) if *experiment != config.experiment => {
@@ -503,4 +506,43 @@ fn agreement(s: &MorphologySummary) -> String {
             ppo.mean_over_curve
         )
     }
+}
+
+/// The study's figure: a finished study's curves from `curve.csv`, a running one's from its
+/// cells; what the study draws when it finishes and what `metarl plot` redraws.
+pub fn chart(dir: &Path) -> Result<LineChart> {
+    let config = load_config(dir)?;
+    let path = dir.join("curve.csv");
+    if !path.exists() {
+        return running_chart(dir, &config);
+    }
+    let t = figures::Table::read(&path)?;
+    let methods = t.strings("method")?;
+    let cols = [
+        t.numbers("mean")?,
+        t.numbers("min")?,
+        t.numbers("max")?,
+        t.numbers("std")?,
+    ];
+    let steps = t.numbers("env_steps")?;
+    let mut curves: Vec<MethodCurve> = Vec::new();
+    for (r, m) in methods.iter().enumerate() {
+        if curves.last().is_none_or(|c| &c.method != m) {
+            curves.push(MethodCurve {
+                method: m.clone(),
+                env_steps: Vec::new(),
+                mean: Vec::new(),
+                min: Vec::new(),
+                max: Vec::new(),
+                std: Vec::new(),
+            });
+        }
+        let c = curves.last_mut().expect("just pushed");
+        c.env_steps.push(steps[r] as u64);
+        c.mean.push(cols[0][r]);
+        c.min.push(cols[1][r]);
+        c.max.push(cols[2][r]);
+        c.std.push(cols[3][r]);
+    }
+    Ok(plot(&config, &curves))
 }
