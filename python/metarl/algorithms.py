@@ -601,6 +601,17 @@ class PPO(BaseAlgorithm):
     TOP_LEVEL = {"n_envs": "num_envs"}
 
 
+# SB3's names the off-policy learners (DQN, TD3, and SAC next) share, with metarl's keys.
+_OFF_POLICY = {
+    "learning_rate": _learning_rate,
+    "buffer_size": _rename("buffer_size", int),
+    "learning_starts": _rename("learning_starts", int),
+    "batch_size": _rename("batch_size", int),
+    "tau": _rename("tau"),
+    "gamma": _rename("gamma"),
+}
+
+
 class DQN(BaseAlgorithm):
     """DQN (CleanRL's ``dqn.py``, metarl's defaults) with SB3's names: ``learning_rate``,
     ``buffer_size``, ``learning_starts``, ``batch_size``, ``tau``, ``gamma``, ``train_freq``,
@@ -609,12 +620,7 @@ class DQN(BaseAlgorithm):
 
     ALGO = "dqn"
     HYPERPARAMETERS = {
-        "learning_rate": _learning_rate,
-        "buffer_size": _rename("buffer_size", int),
-        "learning_starts": _rename("learning_starts", int),
-        "batch_size": _rename("batch_size", int),
-        "tau": _rename("tau"),
-        "gamma": _rename("gamma"),
+        **_OFF_POLICY,
         "train_freq": lambda n, v, _: _steps_per_train(n, v, "train_frequency"),
         "gradient_steps": _NO_GRADIENT_STEPS,
         "target_update_interval": _rename("target_network_frequency", int),
@@ -636,12 +642,7 @@ class TD3(BaseAlgorithm):
 
     ALGO = "td3"
     HYPERPARAMETERS = {
-        "learning_rate": _learning_rate,
-        "buffer_size": _rename("buffer_size", int),
-        "learning_starts": _rename("learning_starts", int),
-        "batch_size": _rename("batch_size", int),
-        "tau": _rename("tau"),
-        "gamma": _rename("gamma"),
+        **_OFF_POLICY,
         "train_freq": _only("train_freq", 1, "metarl's TD3 trains after every environment step"),
         "gradient_steps": _NO_GRADIENT_STEPS,
         "policy_delay": _rename("policy_frequency", int),
