@@ -59,10 +59,14 @@ pub enum GridCmd {
         world: WorldArgs,
         #[command(flatten)]
         learn: LearnArgs,
-        /// Seeds per strategy (seeds 0 to N-1). `--seeds N`, this flag's old spelling, is
-        /// still accepted; everywhere else `--seeds` is a list.
-        #[arg(long = "num-seeds", alias = "seeds", default_value_t = 10)]
-        num_seeds: u64,
+        /// Run seeds 0 to N-1 for every strategy (default 10).
+        #[arg(long = "num-seeds", value_name = "N", conflicts_with = "seeds")]
+        num_seeds: Option<u64>,
+        /// Comma-separated seeds to run for every strategy, e.g. 3,5,8. One integer alone
+        /// keeps this flag's old meaning, a count (`--seeds 10` is `--num-seeds 10`), and
+        /// says so on stderr.
+        #[arg(long, value_delimiter = ',')]
+        seeds: Option<Vec<u64>>,
         /// No progress bar.
         #[arg(long, short)]
         quiet: bool,
@@ -247,12 +251,13 @@ pub fn run(cmd: GridCmd) -> Result<()> {
             world,
             learn,
             num_seeds,
+            seeds,
             quiet,
             format,
         } => compare(
             &world,
             &learn,
-            num_seeds,
+            &seed_list(num_seeds, seeds)?,
             quiet || format == Format::Json,
             format,
         ),
@@ -294,18 +299,38 @@ fn learn_run(
     }
 }
 
-/// `gridworld compare`: every exploration strategy over `seeds` seeds.
+/// The seeds `gridworld compare` runs: `--seeds` as listed, `--num-seeds N` (and `--seeds N`,
+/// its old spelling) as 0 to N-1, else 0 to 9.
+fn seed_list(num_seeds: Option<u64>, seeds: Option<Vec<u64>>) -> Result<Vec<u64>> {
+    let count = match (num_seeds, seeds) {
+        (_, Some(list)) if list.len() > 1 => return Ok(list),
+        (_, Some(one)) => {
+            let n = one[0];
+            eprintln!(
+                "note: --seeds {n} keeps its old meaning, seeds 0 to {}: write --num-seeds {n} \
+                 for that, or a list (--seeds 3,5,8) to name seeds",
+                n.saturating_sub(1)
+            );
+            n
+        }
+        (Some(n), None) => n,
+        (None, None) => 10,
+    };
+    if count == 0 {
+        return Err(Error::invalid("--num-seeds", 0, "an integer >= 1"));
+    }
+    Ok((0..count).collect())
+}
+
+/// `gridworld compare`: every exploration strategy over each of `seeds`.
 fn compare(
     world: &WorldArgs,
     learn: &LearnArgs,
-    seeds: u64,
+    seeds: &[u64],
     quiet: bool,
     format: Format,
 ) -> Result<()> {
     let r = resolve(world, Some(learn))?;
-    if seeds == 0 {
-        return Err(Error::invalid("--num-seeds", 0, "an integer >= 1"));
-    }
     let results = lab::compare_exploration(&r, seeds, quiet)?;
     match format {
         Format::Json => print_json(&results),
@@ -317,12 +342,17 @@ fn compare(
 }
 
 /// The text table of `gridworld compare`: one row per strategy.
-fn print_comparison(r: &Resolved, seeds: u64, results: &[lab::ExplorationResult]) {
+fn print_comparison(r: &Resolved, seeds: &[u64], results: &[lab::ExplorationResult]) {
     // Means over seeds, in episodes (1-based; episodes+1 counts "never").
+    let named = if seeds.iter().copied().eq(0..seeds.len() as u64) {
+        format!("{} seeds", seeds.len())
+    } else {
+        let list: Vec<String> = seeds.iter().map(u64::to_string).collect();
+        format!("seeds {}", list.join(","))
+    };
     println!(
-        "{} over {} seeds, {} episodes each (means over seeds)\n{:<16} {:>14} {:>14} {:>14} {:>8} {:>19} {:>12}",
+        "{} over {named}, {} episodes each (means over seeds)\n{:<16} {:>14} {:>14} {:>14} {:>8} {:>19} {:>12}",
         r.world.name,
-        seeds,
         r.config.episodes,
         "strategy",
         "doorway found",

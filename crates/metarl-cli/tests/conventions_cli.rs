@@ -146,7 +146,7 @@ fn old_spellings_still_work() {
     );
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("--status only reads"), "{}", stderr(&o));
-    // `--envs` for `--num-envs`, `--seeds N` for `gridworld compare --num-seeds N`.
+    // `--envs` for `--num-envs`.
     let o = metarl(
         &[
             "bench", "env", "--env", "cartpole", "--envs", "3", "--steps", "10", "--format", "json",
@@ -156,7 +156,7 @@ fn old_spellings_still_work() {
     assert!(o.status.success(), "{}", stderr(&o));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(v["envs"], 3);
-    let compare = |flag: &str| {
+    let compare = |flag: &str, value: &str| {
         let o = metarl(
             &[
                 "gridworld",
@@ -166,16 +166,27 @@ fn old_spellings_still_work() {
                 "--episodes",
                 "20",
                 flag,
-                "2",
+                value,
                 "--format",
                 "json",
             ],
             &d,
         );
         assert!(o.status.success(), "{}", stderr(&o));
-        stdout(&o)
+        (stdout(&o), stderr(&o))
     };
-    assert_eq!(compare("--seeds"), compare("--num-seeds"));
+    // `--seeds` is a list; one integer alone keeps its old meaning, a count, and says so.
+    let (count, quiet) = compare("--num-seeds", "2");
+    let (old, note) = compare("--seeds", "2");
+    let (list, _) = compare("--seeds", "0,1");
+    assert_eq!(old, count);
+    assert_eq!(list, count);
+    assert!(!quiet.contains("note:"), "{quiet}");
+    assert!(note.contains("--num-seeds 2"), "{note}");
+    let (named, _) = compare("--seeds", "1,4");
+    let v: serde_json::Value = serde_json::from_str(&named).unwrap();
+    assert_eq!(v[0]["seed_list"], serde_json::json!([1, 4]));
+    assert_ne!(named.replace("[1,4]", ""), count.replace("[0,1]", ""));
 }
 
 #[test]

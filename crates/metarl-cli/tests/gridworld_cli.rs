@@ -483,7 +483,7 @@ fn compare_runs_every_strategy_and_ucb_finds_the_doorway_first() {
                 scenario,
                 "--episodes",
                 "300",
-                "--seeds",
+                "--num-seeds",
                 seeds,
                 "--format",
                 "json",

@@ -557,6 +557,8 @@ pub struct ExplorationResult {
     pub strategy: Exploration,
     /// Seeds run.
     pub seeds: u64,
+    /// Which seeds, in the order they ran.
+    pub seed_list: Vec<u64>,
     /// Mean over seeds of the first episode that reached a goal (never: counted as episodes+1).
     pub mean_first_success: f64,
     /// Seeds that never reached a goal.
@@ -598,13 +600,16 @@ pub fn doorways(world: &Gridworld) -> Vec<usize> {
         .collect()
 }
 
-/// Runs every exploration strategy on the same world for `seeds` seeds and compares how fast
-/// each finds the doorway (in worlds that have one), the goal and the optimal policy.
+/// Runs every exploration strategy on the same world for each of `seeds` and compares how
+/// fast each finds the doorway (in worlds that have one), the goal and the optimal policy.
 pub fn compare_exploration(
     base: &Resolved,
-    seeds: u64,
+    seeds: &[u64],
     quiet: bool,
 ) -> Result<Vec<ExplorationResult>> {
+    if seeds.is_empty() {
+        return Err(Error::invalid("seeds", "[]", "at least one seed"));
+    }
     let world = &base.world;
     let judge = Judge::new(world);
     let (opt, _, _) = expected_return(world, &judge.solution().policy, world.params.max_steps);
@@ -617,17 +622,17 @@ pub fn compare_exploration(
         base,
         is_door,
         optimal_return: opt,
-        seeds,
+        seeds: seeds.len() as u64,
     };
     let mut out = Vec::new();
-    let pb = progress::bar(3 * seeds, "runs", quiet);
+    let pb = progress::bar(3 * seeds.len() as u64, "runs", quiet);
     for strategy in [
         Exploration::EpsilonGreedy,
         Exploration::Boltzmann,
         Exploration::Ucb,
     ] {
         let mut tally = Tally::default();
-        for seed in 0..seeds {
+        for &seed in seeds {
             let run = arena.run(strategy, seed, &mut tally.ret_sum)?;
             tally.add(&run, base.config.episodes);
             pb.inc(1);
@@ -741,11 +746,18 @@ impl Tally {
         self.opt_sum += run.optimal_at.unwrap_or(n + 1) as f64;
     }
 
-    /// The means over `seeds` seeds (the doorway's only where the world `has_door`).
-    fn result(&self, strategy: Exploration, seeds: u64, has_door: bool) -> ExplorationResult {
+    /// The means over `seeds` (the doorway's only where the world `has_door`).
+    fn result(
+        &self,
+        strategy: Exploration,
+        seed_list: &[u64],
+        has_door: bool,
+    ) -> ExplorationResult {
+        let seeds = seed_list.len() as u64;
         ExplorationResult {
             strategy,
             seeds,
+            seed_list: seed_list.to_vec(),
             mean_first_success: self.first_sum / seeds as f64,
             never_succeeded: self.never,
             mean_episodes_to_optimal: self.opt_sum / seeds as f64,
