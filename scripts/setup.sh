@@ -57,14 +57,16 @@ done
 
 # --- Python package (issue 10) ----------------------------------------------------------
 # Pinned packages first (python/requirements-py.txt: maturin, gymnasium, ray), then SB3 and
-# its torch closure with --no-deps (python/requirements-sb3.txt says why), then the
-# extension. The MuJoCo link above must exist first: the extension is built with `mujoco`.
-for req in requirements-py requirements-sb3; do
+# its torch closure with --no-deps (python/requirements-sb3.txt says why), then Meta-World
+# 3.1.1 with --no-deps (it pins mujoco 3.3.0; it must share the 3.17.0 above; its scenes are
+# what metarl's Meta-World loads), then the extension. The MuJoCo link above must exist
+# first: the extension is built with `mujoco`.
+for req in requirements-py requirements-sb3 requirements-metaworld; do
     stamp=".venv/.metarl-$req"
     if [ ! -f "$stamp" ] || ! cmp -s "python/$req.txt" "$stamp"; then
         log "installing python/$req.txt"
         nodeps=()
-        [ "$req" = requirements-sb3 ] && nodeps=(--no-deps)
+        [ "$req" != requirements-py ] && nodeps=(--no-deps)
         .venv/bin/python -m pip install --quiet --disable-pip-version-check "${nodeps[@]}" -r "python/$req.txt"
         cp "python/$req.txt" "$stamp"
     fi

@@ -32,6 +32,14 @@ pub enum Task {
         /// The direction.
         value: f64,
     },
+    /// A Meta-World task variation: which task (`push`, `door-open`, ...) and its parameter
+    /// vector (Meta-World's `rand_vec`: object and goal positions).
+    MetaWorld {
+        /// The task's name.
+        task: String,
+        /// Its parameters.
+        rand_vec: Vec<f64>,
+    },
 }
 
 impl Task {
@@ -43,6 +51,7 @@ impl Task {
             Task::LegScale { scales } => format!("leg scales {scales:?}"),
             Task::Velocity { target } => format!("target velocity {target}"),
             Task::Direction { value } => format!("direction {value}"),
+            Task::MetaWorld { task, rand_vec } => format!("Meta-World {task} {rand_vec:?}"),
         }
     }
 }

@@ -5,6 +5,8 @@
 pub mod cartpole;
 pub mod gridworld;
 #[cfg(feature = "mujoco")]
+pub mod metaworld;
+#[cfg(feature = "mujoco")]
 pub mod mujoco;
 pub mod nav2d;
 pub mod pendulum;

@@ -16,6 +16,7 @@ pub use env::{
     SCALE_LIMITS,
 };
 pub use sim::Leg;
+pub(crate) use sim::install_log_handler;
 
 use metarl_core::{Env, Error, Result};
 use sim::BodyDef;

@@ -48,7 +48,7 @@ static LOG_HANDLER: Once = Once::new();
 
 /// MuJoCo's default warning handler appends to `MUJOCO_LOG.TXT` in the working directory;
 /// route its messages to stderr instead, once per process.
-fn install_log_handler() {
+pub(crate) fn install_log_handler() {
     LOG_HANDLER.call_once(|| {
         fn handler(message: &MjLogMessage) {
             // Info and debug messages (compile timings) are noise in a training log.
