@@ -67,11 +67,11 @@ impl MetaWorldConfig {
     /// The task the options name, checked.
     pub fn initial_task(&self) -> Result<Task> {
         let name = tasks::canonical(&self.task)?;
-        if self.max_episode_steps == 0 || self.max_episode_steps > 100_000 {
+        if self.max_episode_steps == 0 {
             return Err(Error::invalid(
                 "env.max_episode_steps",
-                self.max_episode_steps,
-                "an integer from 1 to 100000",
+                0,
+                "an integer >= 1 (Meta-World's is 500)",
             ));
         }
         let rand_vec = match &self.rand_vec {

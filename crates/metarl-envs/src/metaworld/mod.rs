@@ -12,13 +12,16 @@
 //!   steps, `info` as reward terms, `Task::MetaWorld` to switch variations and tasks);
 //! - `benchmarks`: ML1, ML10, MT10 and the Team Grasp report's push protocol, the same
 //!   variations as Meta-World's for the same seed (`numpy_rng` is NumPy's legacy stream they
-//!   are drawn from); `reward`: Meta-World's reward shaping helpers.
+//!   are drawn from); `reward`: Meta-World's reward shaping helpers;
+//! - `evaluation`: Meta-World's meta-learning evaluation protocol (adaptation episodes, then
+//!   evaluation episodes that end at the first success; success rate per task).
 //!
 //! `docs/metaworld.md` has the definitions, the parity tests and the deviations.
 
 pub mod assets;
 pub mod benchmarks;
 mod env;
+pub mod evaluation;
 pub mod numpy_rng;
 pub mod reward;
 pub mod sawyer;
