@@ -7,8 +7,9 @@ use super::benchmarks::ml1_variations;
 use super::sawyer::{FRAME_SKIP, HAND_SPACE, Sawyer};
 use super::task::{Evaluation, SawyerTask, TaskSpec};
 use super::{assets, tasks};
-use metarl_core::env::check_action;
+use metarl_core::env::{check_action, state};
 use metarl_core::{ActionRef, Env, Error, Result, Space, StepInfo, Task};
+use mujoco_rs::prelude::MjtState;
 use serde::{Deserialize, Serialize};
 
 /// Meta-World's episode length (`max_path_length`).
@@ -219,6 +220,11 @@ impl MetaWorld {
         }
     }
 
+    /// Steps since the last reset; `None` before the first reset and after a task change.
+    pub fn steps(&self) -> Option<usize> {
+        self.path_length
+    }
+
     fn write(&self, out: &mut [f32]) {
         for (o, &v) in out.iter_mut().zip(&self.last_obs) {
             *o = v as f32;
@@ -336,5 +342,125 @@ impl Env for MetaWorld {
 
     fn reward_terms(&self) -> Vec<(&'static str, f64)> {
         self.last_eval.terms()[1..].to_vec()
+    }
+
+    /// The task, and mid-episode the MuJoCo integration state (`mj_getState` with
+    /// `mjSTATE_INTEGRATION`: time, positions, velocities, warm start, controls, mocap pose)
+    /// with the step count and the last two frames and evaluation, all as IEEE bits.
+    fn save_state(&self) -> Result<Vec<u8>> {
+        let episode = self.path_length.map(|path_length| Episode {
+            path_length,
+            physics: self
+                .sim
+                .data()
+                .state(MjtState::mjSTATE_INTEGRATION as u32)
+                .iter()
+                .map(|x| x.to_bits())
+                .collect(),
+            prev_frame: state::bits(&self.prev_frame),
+            last_obs: state::bits(&self.last_obs),
+            last_eval: state::bits(&eval_values(&self.last_eval)),
+        });
+        let saved = Saved {
+            task: self.task.spec().name.to_string(),
+            rand_vec: state::bits(&self.rand_vec),
+            episode,
+        };
+        state::encode(self.name(), &saved)
+    }
+
+    /// Restores a [`Env::save_state`]: the task first (its scene if it differs), then, for a
+    /// state saved mid-episode, the task's `reset` for the saved `rand_vec` again (it
+    /// recomputes the episode's constants: goal site, initial positions, margins, the initial
+    /// tool centre point) before the saved physics overwrites the simulation and
+    /// `mj_forward` recomputes what is derived from it.
+    fn load_state(&mut self, bytes: &[u8]) -> Result<()> {
+        let s: Saved = state::decode(self.name(), bytes)?;
+        let rand_vec = s.rand_vec.iter().map(|&b| f64::from_bits(b)).collect();
+        self.set_task(&Task::MetaWorld {
+            task: s.task,
+            rand_vec,
+        })?;
+        let Some(e) = s.episode else {
+            return Ok(());
+        };
+        let prev_frame = state::from_bits::<18>(self.name(), "prev_frame", &e.prev_frame)?;
+        let last_obs = state::from_bits::<OBS_DIM>(self.name(), "last_obs", &e.last_obs)?;
+        let last_eval = state::from_bits::<8>(self.name(), "last_eval", &e.last_eval)?;
+        if e.path_length > self.max_steps {
+            return Err(Error::Usage(format!(
+                "saved state of `metaworld` is at step {}, beyond this env's limit of {} steps",
+                e.path_length, self.max_steps
+            )));
+        }
+        self.sim.reset_data();
+        let rand_vec = self.rand_vec.clone();
+        self.task.reset(&mut self.sim, &rand_vec)?;
+        let physics: Vec<f64> = e.physics.iter().map(|&b| f64::from_bits(b)).collect();
+        let want = self
+            .sim
+            .model()
+            .state_size(MjtState::mjSTATE_INTEGRATION as u32);
+        if physics.len() != want {
+            return Err(Error::Usage(format!(
+                "saved state of `metaworld` has {} physics values, the {} scene needs {want}",
+                physics.len(),
+                self.task.spec().scene
+            )));
+        }
+        self.sim
+            .data_mut()
+            .set_state(&physics, MjtState::mjSTATE_INTEGRATION as u32)
+            .map_err(|err| Error::Usage(format!("saved state of `metaworld`: {err}")))?;
+        self.sim.forward();
+        self.prev_frame = prev_frame;
+        self.last_obs = last_obs;
+        self.last_eval = eval_from(&last_eval);
+        self.path_length = Some(e.path_length);
+        Ok(())
+    }
+}
+
+/// What [`MetaWorld::save_state`] writes. Every float is stored as its bits (`rand_vec`
+/// too, rather than inside a [`Task`]): a decimal round trip through JSON may change the
+/// last bit, and the goal and object positions must come back exactly.
+#[derive(Serialize, Deserialize)]
+struct Saved {
+    task: String,
+    rand_vec: Vec<u64>,
+    /// `None` before the first reset (or after a task change): nothing to resume.
+    episode: Option<Episode>,
+}
+
+/// The mid-episode part of [`Saved`].
+#[derive(Serialize, Deserialize)]
+struct Episode {
+    path_length: usize,
+    physics: Vec<u64>,
+    prev_frame: Vec<u64>,
+    last_obs: Vec<u64>,
+    last_eval: Vec<u64>,
+}
+
+/// The reward followed by the `info` values, success as 0 or 1.
+fn eval_values(e: &Evaluation) -> [f64; 8] {
+    let mut out = [e.reward; 8];
+    for (o, (_, v)) in out[1..].iter_mut().zip(e.terms()) {
+        *o = v;
+    }
+    out
+}
+
+/// The inverse of [`eval_values`].
+fn eval_from(v: &[f64; 8]) -> Evaluation {
+    Evaluation {
+        reward: v[0],
+        success: v[1] == 1.0,
+        near_object: v[2],
+        grasp_success: v[3],
+        grasp_reward: v[4],
+        in_place_reward: v[5],
+        obj_to_target: v[6],
+        unscaled_reward: v[7],
     }
 }
