@@ -10,10 +10,13 @@
 //! - [`qtable`]: a gridworld's Q-table as coloured triangles and greedy arrows (the gridworld
 //!   lab's GIFs and the browser demo);
 //! - [`render`]: frames of every environment (reach arm, MuJoCo stick bodies, gridworld,
-//!   point masses, pendulum, cart-pole), for the CLI's GIFs and the Python `render()`.
+//!   point masses, pendulum, cart-pole), for the CLI's GIFs and the Python `render()`;
+//! - [`sawyer`]: Meta-World's arm, table, objects and goal from the front and from above
+//!   (the frames [`render`] draws for `metaworld`).
 
 pub mod canvas;
 pub mod font;
 pub mod plot;
 pub mod qtable;
 pub mod render;
+pub mod sawyer;

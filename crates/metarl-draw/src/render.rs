@@ -1,7 +1,7 @@
 //! Pictures of environments, one frame per state: the reach arm's stick figure from two views,
 //! the point mass of `point3d` in the same views, the MuJoCo bodies as projected capsules with
 //! a follow camera, a gridworld's map with the agent, and simple drawings of `nav2d`,
-//! `pendulum` and `cartpole`.
+//! `pendulum` and `cartpole`; Meta-World's scene is [`crate::sawyer`]'s.
 //!
 //! The per-type functions ([`reach`], `LocoView` with the `mujoco` feature, ...) draw a
 //! concrete environment; the CLI's GIFs (`metarl env reach render`, `metarl env half-cheetah
@@ -486,6 +486,7 @@ impl Renderer {
                     .map_or((0, 0), |g| crate::qtable::q_table_size(g.world()))
             }
             Picture::Locomotion => LOCO_SIZE,
+            Picture::Sawyer => crate::sawyer::SAWYER_SIZE,
         }
     }
 
@@ -548,8 +549,14 @@ impl Renderer {
                 );
                 c
             }
+            #[cfg(feature = "mujoco")]
+            Picture::Sawyer => {
+                let env = concrete::<metarl_envs::metaworld::MetaWorld>(twin, title)?;
+                let head = format!("{title}: {}", env.spec().name);
+                crate::sawyer::sawyer(env, &head, "")?
+            }
             #[cfg(not(feature = "mujoco"))]
-            Picture::Locomotion => {
+            Picture::Locomotion | Picture::Sawyer => {
                 return Err(Error::Usage(format!(
                     "drawing `{title}` needs the `mujoco` feature"
                 )));

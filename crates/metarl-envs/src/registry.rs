@@ -8,6 +8,9 @@
 //! target of single-task training (default: the first training target). `gridworld` takes
 //! `scenario` (classic, cliff, two-rooms, ...), `encoding` (`one-hot` or `coords`) and
 //! optional `slip`, `living_reward`, `max_episode_steps`, `gamma` ([`GridworldConfig`]).
+//! `metaworld` (feature `mujoco`) takes `task` (`push`, `reach`, ...), `variation` (one of
+//! ML1's 50 training variations of `benchmark_seed`) or an explicit `rand_vec`,
+//! `goal_observable` and `max_episode_steps` (`metaworld::MetaWorldConfig`).
 //!
 //! Adding an environment is one module plus one row of [`TABLE`]; the CLI, the Python
 //! package (Gymnasium ids, `render_fps`), the renderer (by [`Picture`]) and `bench env` read
@@ -40,6 +43,9 @@ pub enum Picture {
     Gridworld,
     /// Projected capsules of a MuJoCo body with a follow camera (`mujoco::Locomotion`).
     Locomotion,
+    /// Meta-World's Sawyer arm, its table, objects and goal from the front and from above
+    /// (`metaworld::MetaWorld`).
+    Sawyer,
 }
 
 /// One row of the environment table.
@@ -120,6 +126,16 @@ pub static TABLE: &[EnvEntry] = &[
         "the cheetah rewarded for holding a target velocity",
         "metarl/HalfCheetahVel-v0",
     ),
+    #[cfg(feature = "mujoco")]
+    EnvEntry {
+        name: "metaworld",
+        summary: "Meta-World's Sawyer manipulation tasks on MuJoCo (env.task: push, reach, ...)",
+        gym_id: "metarl/MetaWorld-v3",
+        // Meta-World's step: frame skip 5 of 0.0025 s.
+        render_fps: 80,
+        picture: Picture::Sawyer,
+        make: |_, o| crate::metaworld::make(o),
+    },
     EnvEntry {
         name: "nav2d",
         summary: "2-D point navigation to a goal (the MAML paper's task family)",
@@ -301,6 +317,33 @@ mod tests {
             .map(|e| e.to_string())
             .unwrap_or_default();
         assert!(e.contains("env.target"), "{e}");
+    }
+
+    #[cfg(feature = "mujoco")]
+    #[test]
+    fn metaworld_options_reach_the_env_and_unknown_tasks_list_the_known_ones() {
+        let opts: toml::Table = "task = \"reach-v3\"\nmax_episode_steps = 30"
+            .parse()
+            .unwrap();
+        let e = make("metaworld", &opts).unwrap();
+        assert_eq!(e.max_episode_steps(), Some(30));
+        let metarl_core::Task::MetaWorld { task, rand_vec } = e.task() else {
+            panic!("{:?}", e.task())
+        };
+        assert_eq!((task.as_str(), rand_vec.len()), ("reach", 6));
+        assert_eq!(e.observation_space().flat_dim(), 39);
+        assert_eq!(e.action_space().flat_dim(), 4);
+        let opts: toml::Table = "task = \"juggle\"".parse().unwrap();
+        let err = make("metaworld", &opts).err().unwrap();
+        let msg = err.to_string();
+        assert!(msg.contains("juggle"), "{msg}");
+        for known in crate::metaworld::tasks::NAMES {
+            assert!(msg.contains(known), "{msg}");
+        }
+        assert_eq!(err.exit_code(), 2);
+        let opts: toml::Table = "tsk = \"push\"".parse().unwrap();
+        let msg = make("metaworld", &opts).err().unwrap().to_string();
+        assert!(msg.contains("tsk") && msg.contains("metaworld"), "{msg}");
     }
 
     #[test]

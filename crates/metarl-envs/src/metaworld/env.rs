@@ -220,6 +220,11 @@ impl MetaWorld {
         }
     }
 
+    /// The scene as it is now, for pictures ([`super::scene`]).
+    pub fn scene(&self) -> Result<super::scene::Scene> {
+        super::scene::describe(&self.sim, self.task.target())
+    }
+
     /// Steps since the last reset; `None` before the first reset and after a task change.
     pub fn steps(&self) -> Option<usize> {
         self.path_length

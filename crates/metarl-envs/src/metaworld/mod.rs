@@ -12,7 +12,9 @@
 //!   steps, `info` as reward terms, `Task::MetaWorld` to switch variations and tasks);
 //! - `benchmarks`: ML1, ML10, MT10 and the Team Grasp report's push protocol, the same
 //!   variations as Meta-World's for the same seed (`numpy_rng` is NumPy's legacy stream they
-//!   are drawn from); `reward`: Meta-World's reward shaping helpers.
+//!   are drawn from); `reward`: Meta-World's reward shaping helpers;
+//! - `scene`: the scene in plain numbers (table, arm segments, gripper, objects, goal) for
+//!   `metarl-draw`'s picture.
 //!
 //! `docs/metaworld.md` has the definitions, the parity tests and the deviations.
 
@@ -22,6 +24,7 @@ mod env;
 pub mod numpy_rng;
 pub mod reward;
 pub mod sawyer;
+pub mod scene;
 pub mod task;
 pub mod tasks;
 
