@@ -14,7 +14,9 @@
 //!   variations as Meta-World's for the same seed (`numpy_rng` is NumPy's legacy stream they
 //!   are drawn from); `reward`: Meta-World's reward shaping helpers;
 //! - `evaluation`: Meta-World's meta-learning evaluation protocol (adaptation episodes, then
-//!   evaluation episodes that end at the first success; success rate per task).
+//!   evaluation episodes that end at the first success; success rate per task);
+//! - `scene`: the scene in plain numbers (table, arm segments, gripper, objects, goal) for
+//!   `metarl-draw`'s picture.
 //!
 //! `docs/metaworld.md` has the definitions, the parity tests and the deviations.
 
@@ -25,6 +27,7 @@ pub mod evaluation;
 pub mod numpy_rng;
 pub mod reward;
 pub mod sawyer;
+pub mod scene;
 pub mod task;
 pub mod tasks;
 
