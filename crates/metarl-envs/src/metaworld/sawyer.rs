@@ -314,6 +314,60 @@ impl Sawyer {
     }
 }
 
+/// The pad-pair caging reward several tasks define in place of `_gripper_caging_reward`
+/// (sweep, sweep-into, push-back, soccer, ...): each pad's y distance to the object within
+/// `[obj_radius, 0.05]` (caging) and within `[obj_radius, grip_margin]` (gripping), the tool
+/// centre point's x-z distance within `xz_margin`; the average of caging and, once caging
+/// exceeds 0.95, gripping. The gripper action plays no part.
+#[derive(Clone, Copy, Debug)]
+pub struct PadCaging {
+    /// The object's position at reset.
+    pub obj_init_pos: [f64; 3],
+    /// Radius of the object (the inner bound of both pad terms).
+    pub obj_radius: f64,
+    /// Outer bound of the gripping terms (`grip_success_margin`).
+    pub grip_margin: f64,
+    /// Tool-centre-to-object distance in x-z that counts as caged (`x_z_success_margin`).
+    pub xz_margin: f64,
+}
+
+impl Sawyer {
+    /// [`PadCaging`]'s reward for the object at `obj`.
+    ///
+    /// The pads' margins are measured from `init_left_pad` / `init_right_pad`, which
+    /// Meta-World takes as live views of the pads' positions: they are the current pads.
+    pub fn pad_caging_reward(&self, obj: [f64; 3], c: &PadCaging) -> f64 {
+        const PAD_SUCCESS_MARGIN: f64 = 0.05;
+        let (left, right) = self.pads();
+        let to_left = left[1] - obj[1];
+        let to_right = obj[1] - right[1];
+        let right_margin = ((obj[1] - right[1]).abs() - PAD_SUCCESS_MARGIN).abs();
+        let left_margin = ((obj[1] - left[1]).abs() - PAD_SUCCESS_MARGIN).abs();
+        let pad = |x: f64, upper: f64, margin: f64| {
+            tolerance(x, (c.obj_radius, upper), margin, Sigmoid::LongTail)
+        };
+        let y_caging = hamacher_product(
+            pad(to_right, PAD_SUCCESS_MARGIN, right_margin),
+            pad(to_left, PAD_SUCCESS_MARGIN, left_margin),
+        );
+        let y_gripping = hamacher_product(
+            pad(to_right, c.grip_margin, right_margin),
+            pad(to_left, c.grip_margin, left_margin),
+        );
+        let xz = |p: [f64; 3]| [p[0], 0.0, p[2]];
+        let xz_margin = norm3(sub3(xz(c.obj_init_pos), xz(self.init_tcp))) - c.xz_margin;
+        let x_z_caging = tolerance(
+            norm3(sub3(xz(self.tcp_center()), xz(obj))),
+            (0.0, c.xz_margin),
+            xz_margin,
+            Sigmoid::LongTail,
+        );
+        let caging = hamacher_product(y_caging, x_z_caging);
+        let gripping = if caging > 0.95 { y_gripping } else { 0.0 };
+        (caging + gripping) / 2.0
+    }
+}
+
 /// `min(max(0, a), effort) / effort` as Python evaluates it with a float32 `a`: the
 /// division happens in float32 while `a` is below the effort, and the result is exactly 1
 /// above it.

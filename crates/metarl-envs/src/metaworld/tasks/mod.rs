@@ -3,21 +3,38 @@
 //! `envs/sawyer_<name>_v3.py`. Adding one of the remaining ML45 / MT50 tasks is one module
 //! here plus one arm in [`make`].
 
+mod button_press_topdown;
+mod lever_pull;
 mod push;
 mod reach;
+mod sweep_into;
+mod window;
 
 use super::sawyer::Sawyer;
 use super::task::{SawyerTask, TaskSpec};
 use metarl_core::{Error, Result};
 
 /// Every task this build has, in Meta-World's alphabetical order of `ALL_V3_ENVIRONMENTS`.
-pub const NAMES: &[&str] = &["push", "reach"];
+pub const NAMES: &[&str] = &[
+    "button-press-topdown",
+    "lever-pull",
+    "push",
+    "reach",
+    "sweep-into",
+    "window-close",
+    "window-open",
+];
 
 /// The scene and constants of task `name` (without `-v3`).
 pub fn spec(name: &str) -> Result<&'static TaskSpec> {
     Ok(match canonical(name)? {
+        "button-press-topdown" => button_press_topdown::spec(),
+        "lever-pull" => lever_pull::spec(),
         "push" => push::spec(),
         "reach" => reach::spec(),
+        "sweep-into" => sweep_into::spec(),
+        "window-close" => window::close_spec(),
+        "window-open" => window::open_spec(),
         _ => unreachable!("canonical only returns known names"),
     })
 }
@@ -25,8 +42,13 @@ pub fn spec(name: &str) -> Result<&'static TaskSpec> {
 /// Task `name` on its loaded scene `sim`.
 pub fn make(name: &str, sim: &Sawyer) -> Result<Box<dyn SawyerTask>> {
     Ok(match canonical(name)? {
+        "button-press-topdown" => Box::new(button_press_topdown::ButtonPressTopdown::new(sim)?),
+        "lever-pull" => Box::new(lever_pull::LeverPull::new(sim)?),
         "push" => Box::new(push::Push::new(sim)?),
         "reach" => Box::new(reach::Reach::new(sim)?),
+        "sweep-into" => Box::new(sweep_into::SweepInto::new(sim)?),
+        "window-close" => Box::new(window::Window::new(sim, window::Direction::Close)?),
+        "window-open" => Box::new(window::Window::new(sim, window::Direction::Open)?),
         _ => unreachable!("canonical only returns known names"),
     })
 }
