@@ -115,3 +115,26 @@ impl SawyerTask for ButtonPressTopdown {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::metaworld::tasks::reset_at;
+
+    #[test]
+    fn the_button_and_its_target_move_with_the_box() {
+        let (lo, hi) = SPEC.rand;
+        assert!((0..3).all(|i| SPEC.goal.0[i] <= lo[i] && hi[i] <= SPEC.goal.1[i]));
+        let mut offsets = Vec::new();
+        for v in [[-0.05, 0.82, 0.115], [0.07, 0.88, 0.115]] {
+            let (env, obs) = reset_at("button-press-topdown", &v);
+            // The button sits over the box's origin, its top 0.193 m above the box.
+            assert_eq!(obs[4], v[0]);
+            assert!((obs[5] - v[1]).abs() < 1e-5 && (obs[6] - v[2] - 0.193).abs() < 1e-3);
+            offsets.push(sub3(env.goal(), v));
+        }
+        assert!((0..3).all(|i| (offsets[0][i] - offsets[1][i]).abs() < 1e-12));
+        // The hole is 0.1 m above the box, where the pressed button's top ends up.
+        assert!((offsets[0][2] - 0.1).abs() < 1e-5, "{offsets:?}");
+    }
+}

@@ -142,3 +142,19 @@ impl SawyerTask for LeverPull {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::metaworld::tasks::reset_at;
+
+    #[test]
+    fn the_goal_is_above_the_axis_and_the_tip_starts_level_with_it() {
+        let v = [0.03, 0.75, 0.0];
+        let (env, obs) = reset_at("lever-pull", &v);
+        assert_eq!(env.goal(), [v[0] + 0.12, v[1], v[2] + 0.45]);
+        // The tip rests pointing at the arm, 0.2 m from the axis at 0.25 m height.
+        let tip = [v[0] + 0.12, v[1] - LEVER_RADIUS, v[2] + 0.25];
+        assert!(norm3(sub3([obs[4], obs[5], obs[6]], tip)) < 1e-3, "{obs:?}");
+    }
+}

@@ -64,3 +64,21 @@ pub fn canonical(name: &str) -> Result<&'static str> {
         )
     })
 }
+
+/// Tests' shortcut: task `name` with parameters `rand_vec` (goal observable), reset; the
+/// environment and its first observation.
+#[cfg(test)]
+pub(crate) fn reset_at(name: &str, rand_vec: &[f64]) -> (super::MetaWorld, [f64; 39]) {
+    use metarl_core::Env;
+    let config = super::MetaWorldConfig {
+        task: name.into(),
+        goal_observable: true,
+        rand_vec: Some(rand_vec.to_vec()),
+        ..Default::default()
+    };
+    let mut env = super::MetaWorld::new(&config).expect("the task builds");
+    let mut obs = [0f32; 39];
+    env.reset(None, &mut obs).expect("the task resets");
+    let first = *env.observation_f64();
+    (env, first)
+}

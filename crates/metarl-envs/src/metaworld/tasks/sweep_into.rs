@@ -120,3 +120,20 @@ impl SawyerTask for SweepInto {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::metaworld::tasks::reset_at;
+
+    #[test]
+    fn the_puck_goes_where_rand_vec_says_and_the_goal_is_the_hole() {
+        assert!(!puck_far_from_hole(&[0.0, 0.7, 0.02, 0.0, 0.84, 0.02]));
+        assert!(puck_far_from_hole(&[0.1, 0.6, 0.02, 0.0, 0.84, 0.02]));
+        let v = [-0.08, 0.62, 0.02, 0.001, 0.8401, 0.0201];
+        let (_, obs) = reset_at("sweep-into", &v);
+        assert_eq!([obs[4], obs[5]], [v[0], v[1]]);
+        // Whatever the goal half of rand_vec says.
+        assert_eq!([obs[36], obs[37], obs[38]], GOAL);
+    }
+}

@@ -184,3 +184,29 @@ impl SawyerTask for Window {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::metaworld::tasks::reset_at;
+    use metarl_core::{ActionRef, Env};
+
+    #[test]
+    fn open_aims_one_travel_along_x_and_close_shows_the_open_window_from_the_first_step() {
+        let v = [0.05, 0.8, 0.16];
+        let (env, obs) = reset_at("window-open", &v);
+        assert_eq!(env.goal(), [v[0] + TRAVEL, v[1], v[2]]);
+        assert_eq!(obs[7..11], [0.0; 4]);
+
+        let v = [0.0, 0.8, 0.2];
+        let (mut env, obs) = reset_at("window-close", &v);
+        assert_eq!(env.goal(), v);
+        // The reset observation still has the window shut (the slide is set after the
+        // hand reset, without mj_forward); the first step shows it open.
+        let mut out = [0f32; 39];
+        env.step(ActionRef::Continuous(&[0.0; 4]), &mut out)
+            .unwrap();
+        let moved = env.observation_f64()[4] - obs[4];
+        assert!((moved - TRAVEL).abs() < 1e-6, "{moved}");
+    }
+}
