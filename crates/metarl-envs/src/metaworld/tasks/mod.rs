@@ -3,11 +3,15 @@
 //! `envs/sawyer_<name>_v3.py`. Adding one of the remaining ML45 / MT50 tasks is one module
 //! here plus one arm in [`make`].
 
+mod button_press_topdown;
 mod door;
 mod drawer;
+mod lever_pull;
 mod push;
 mod reach;
 mod sweep;
+mod sweep_into;
+mod window;
 
 use super::sawyer::Sawyer;
 use super::task::{SawyerTask, TaskSpec};
@@ -15,25 +19,35 @@ use metarl_core::{Error, Result};
 
 /// Every task this build has, in Meta-World's alphabetical order of `ALL_V3_ENVIRONMENTS`.
 pub const NAMES: &[&str] = &[
+    "button-press-topdown",
     "door-close",
     "door-open",
     "drawer-close",
     "drawer-open",
+    "lever-pull",
     "push",
     "reach",
     "sweep",
+    "sweep-into",
+    "window-close",
+    "window-open",
 ];
 
 /// The scene and constants of task `name` (without `-v3`).
 pub fn spec(name: &str) -> Result<&'static TaskSpec> {
     Ok(match canonical(name)? {
+        "button-press-topdown" => button_press_topdown::spec(),
         "door-close" => door::close_spec(),
         "door-open" => door::open_spec(),
         "drawer-close" => drawer::close_spec(),
         "drawer-open" => drawer::open_spec(),
+        "lever-pull" => lever_pull::spec(),
         "push" => push::spec(),
         "reach" => reach::spec(),
         "sweep" => sweep::spec(),
+        "sweep-into" => sweep_into::spec(),
+        "window-close" => window::close_spec(),
+        "window-open" => window::open_spec(),
         _ => unreachable!("canonical only returns known names"),
     })
 }
@@ -41,13 +55,18 @@ pub fn spec(name: &str) -> Result<&'static TaskSpec> {
 /// Task `name` on its loaded scene `sim`.
 pub fn make(name: &str, sim: &Sawyer) -> Result<Box<dyn SawyerTask>> {
     Ok(match canonical(name)? {
+        "button-press-topdown" => Box::new(button_press_topdown::ButtonPressTopdown::new(sim)?),
         "door-close" => Box::new(door::Door::close(sim)?),
         "door-open" => Box::new(door::Door::open(sim)?),
         "drawer-close" => Box::new(drawer::Drawer::close(sim)?),
         "drawer-open" => Box::new(drawer::Drawer::open(sim)?),
+        "lever-pull" => Box::new(lever_pull::LeverPull::new(sim)?),
         "push" => Box::new(push::Push::new(sim)?),
         "reach" => Box::new(reach::Reach::new(sim)?),
         "sweep" => Box::new(sweep::Sweep::new(sim)?),
+        "sweep-into" => Box::new(sweep_into::SweepInto::new(sim)?),
+        "window-close" => Box::new(window::Window::new(sim, window::Direction::Close)?),
+        "window-open" => Box::new(window::Window::new(sim, window::Direction::Open)?),
         _ => unreachable!("canonical only returns known names"),
     })
 }
@@ -62,4 +81,22 @@ pub fn canonical(name: &str) -> Result<&'static str> {
             format!("one of the Meta-World tasks {}", NAMES.join(", ")),
         )
     })
+}
+
+/// Tests' shortcut: task `name` with parameters `rand_vec` (goal observable), reset; the
+/// environment and its first observation.
+#[cfg(test)]
+pub(crate) fn reset_at(name: &str, rand_vec: &[f64]) -> (super::MetaWorld, [f64; 39]) {
+    use metarl_core::Env;
+    let config = super::MetaWorldConfig {
+        task: name.into(),
+        goal_observable: true,
+        rand_vec: Some(rand_vec.to_vec()),
+        ..Default::default()
+    };
+    let mut env = super::MetaWorld::new(&config).expect("the task builds");
+    let mut obs = [0f32; 39];
+    env.reset(None, &mut obs).expect("the task resets");
+    let first = *env.observation_f64();
+    (env, first)
 }
