@@ -42,6 +42,13 @@ pub fn object_far_from_goal(v: &[f64]) -> bool {
     super::sawyer::norm2([v[0] - v[3], v[1] - v[4], 0.0]) >= 0.15
 }
 
+/// [`TaskSpec::accepts`] of tasks that redraw while the object's and the goal's x-y
+/// positions (`rand_vec[0..2]`, `rand_vec[3..5]`) are closer than 0.1 m (peg-insert-side,
+/// shelf-place).
+pub fn object_10cm_from_goal(v: &[f64]) -> bool {
+    super::sawyer::norm2([v[0] - v[3], v[1] - v[4], 0.0]) >= 0.1
+}
+
 impl TaskSpec {
     /// The mocap bounds.
     pub fn mocap_bounds(&self) -> ([f64; 3], [f64; 3]) {
