@@ -154,6 +154,7 @@ impl SawyerTask for Basketball {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::metaworld::tasks::testing::reset_obs;
 
     #[test]
     fn the_goal_box_is_the_stand_range_moved_to_the_hoop() {
@@ -164,5 +165,15 @@ mod tests {
             assert!((SPEC.goal.1[i] - (hi[3 + i] + hoop[i])).abs() < 2e-4);
         }
         assert_eq!(SPEC.hand_init_pos[1], f64::from(0.6_f32));
+    }
+    #[test]
+    fn reset_puts_the_ball_and_the_hoop_where_rand_vec_says() {
+        let v = [0.05, 0.65, 0.03, -0.05, 0.88, 0.0];
+        let obs = reset_obs("basketball", &v);
+        assert_eq!(&obs[4..7], &[v[0], v[1], BALL_Z]);
+        let hoop = [v[3], v[4] - 0.083, 0.25];
+        for i in 0..3 {
+            assert!((obs[36 + i] - hoop[i]).abs() < 1e-12, "{obs:?}");
+        }
     }
 }

@@ -9,6 +9,8 @@ mod pick_place;
 mod push;
 mod reach;
 mod shelf_place;
+#[cfg(test)]
+mod testing;
 
 use super::sawyer::Sawyer;
 use super::task::{SawyerTask, TaskSpec};

@@ -171,6 +171,7 @@ impl SawyerTask for PegInsertSide {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::metaworld::tasks::testing::reset_obs;
 
     #[test]
     fn the_goal_box_is_the_box_range_shifted_to_the_hole() {
@@ -182,5 +183,16 @@ mod tests {
         // 0.1 m apart is enough here (push and pick-place want 0.15 m).
         assert!(object_10cm_from_goal(&[0.0, 0.5, 0.02, -0.1, 0.5, 0.0]));
         assert!(!object_10cm_from_goal(&[0.0, 0.5, 0.02, -0.09, 0.5, 0.0]));
+    }
+    #[test]
+    fn reset_puts_the_peg_and_the_box_where_rand_vec_says() {
+        let v = [0.1, 0.6, 0.02, -0.3, 0.5, 0.0];
+        let obs = reset_obs("peg-insert-side", &v);
+        // The observation shows the grasp site, 3 cm along the peg and 1 cm above it.
+        let grasp = [v[0] + 0.03, v[1], v[2] + 0.01];
+        for i in 0..3 {
+            assert!((obs[4 + i] - grasp[i]).abs() < 1e-3, "{obs:?}");
+            assert_eq!(obs[36 + i], v[3 + i] + GOAL_OFFSET[i]);
+        }
     }
 }

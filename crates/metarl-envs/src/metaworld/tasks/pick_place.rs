@@ -153,6 +153,7 @@ pub(super) fn caging(sim: &Sawyer, action: &[f32; 4], obj: [f64; 3], obj_init: [
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::metaworld::tasks::testing::reset_obs;
 
     #[test]
     fn the_goal_box_is_the_parameter_boxs_second_half() {
@@ -161,5 +162,12 @@ mod tests {
         assert_eq!(&hi[3..], &SPEC.goal.1[..]);
         // The puck starts on the table: its height is not random.
         assert_eq!(lo[2], hi[2]);
+    }
+    #[test]
+    fn reset_puts_the_puck_and_the_goal_where_rand_vec_says() {
+        let v = [0.05, 0.65, 0.02, -0.05, 0.85, 0.2];
+        let obs = reset_obs("pick-place", &v);
+        assert_eq!(&obs[4..7], &v[..3]);
+        assert_eq!(&obs[36..], &v[3..]);
     }
 }

@@ -153,6 +153,7 @@ impl SawyerTask for ShelfPlace {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::metaworld::tasks::testing::reset_obs;
 
     #[test]
     fn the_goal_box_is_the_parameter_boxs_second_half() {
@@ -160,5 +161,16 @@ mod tests {
         assert_eq!(&lo[3..], &SPEC.goal.0[..]);
         assert_eq!(&hi[3..], &SPEC.goal.1[..]);
         assert!(!object_10cm_from_goal(&[0.0, 0.8, 0.02, 0.0, 0.85, 0.3]));
+    }
+    #[test]
+    fn reset_puts_the_block_and_the_goal_where_rand_vec_says() {
+        let v = [0.05, 0.55, 0.02, -0.05, 0.85, 0.3];
+        let obs = reset_obs("shelf-place", &v);
+        assert_eq!(&obs[4..6], &v[..2]);
+        // The block rests on the table at the height the hand reset left it.
+        assert!((obs[6] - 0.02).abs() < 2e-3, "{obs:?}");
+        for i in 0..3 {
+            assert!((obs[36 + i] - v[3 + i]).abs() < 1e-12, "{obs:?}");
+        }
     }
 }
