@@ -3,14 +3,20 @@
 //! `envs/sawyer_<name>_v3.py`. Adding one of the remaining ML45 / MT50 tasks is one module
 //! here plus one arm in [`make`].
 
+mod basketball;
 mod button_press_topdown;
 mod door;
 mod drawer;
 mod lever_pull;
+mod peg_insert_side;
+mod pick_place;
 mod push;
 mod reach;
+mod shelf_place;
 mod sweep;
 mod sweep_into;
+#[cfg(test)]
+mod testing;
 mod window;
 
 use super::sawyer::Sawyer;
@@ -19,14 +25,18 @@ use metarl_core::{Error, Result};
 
 /// Every task this build has, in Meta-World's alphabetical order of `ALL_V3_ENVIRONMENTS`.
 pub const NAMES: &[&str] = &[
+    "basketball",
     "button-press-topdown",
     "door-close",
     "door-open",
     "drawer-close",
     "drawer-open",
     "lever-pull",
+    "peg-insert-side",
+    "pick-place",
     "push",
     "reach",
+    "shelf-place",
     "sweep",
     "sweep-into",
     "window-close",
@@ -36,14 +46,18 @@ pub const NAMES: &[&str] = &[
 /// The scene and constants of task `name` (without `-v3`).
 pub fn spec(name: &str) -> Result<&'static TaskSpec> {
     Ok(match canonical(name)? {
+        "basketball" => basketball::spec(),
         "button-press-topdown" => button_press_topdown::spec(),
         "door-close" => door::close_spec(),
         "door-open" => door::open_spec(),
         "drawer-close" => drawer::close_spec(),
         "drawer-open" => drawer::open_spec(),
         "lever-pull" => lever_pull::spec(),
+        "peg-insert-side" => peg_insert_side::spec(),
+        "pick-place" => pick_place::spec(),
         "push" => push::spec(),
         "reach" => reach::spec(),
+        "shelf-place" => shelf_place::spec(),
         "sweep" => sweep::spec(),
         "sweep-into" => sweep_into::spec(),
         "window-close" => window::close_spec(),
@@ -55,14 +69,18 @@ pub fn spec(name: &str) -> Result<&'static TaskSpec> {
 /// Task `name` on its loaded scene `sim`.
 pub fn make(name: &str, sim: &Sawyer) -> Result<Box<dyn SawyerTask>> {
     Ok(match canonical(name)? {
+        "basketball" => Box::new(basketball::Basketball::new(sim)?),
         "button-press-topdown" => Box::new(button_press_topdown::ButtonPressTopdown::new(sim)?),
         "door-close" => Box::new(door::Door::close(sim)?),
         "door-open" => Box::new(door::Door::open(sim)?),
         "drawer-close" => Box::new(drawer::Drawer::close(sim)?),
         "drawer-open" => Box::new(drawer::Drawer::open(sim)?),
         "lever-pull" => Box::new(lever_pull::LeverPull::new(sim)?),
+        "peg-insert-side" => Box::new(peg_insert_side::PegInsertSide::new(sim)?),
+        "pick-place" => Box::new(pick_place::PickPlace::new(sim)?),
         "push" => Box::new(push::Push::new(sim)?),
         "reach" => Box::new(reach::Reach::new(sim)?),
+        "shelf-place" => Box::new(shelf_place::ShelfPlace::new(sim)?),
         "sweep" => Box::new(sweep::Sweep::new(sim)?),
         "sweep-into" => Box::new(sweep_into::SweepInto::new(sim)?),
         "window-close" => Box::new(window::Window::new(sim, window::Direction::Close)?),
