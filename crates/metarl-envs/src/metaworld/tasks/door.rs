@@ -67,7 +67,8 @@ impl Goal {
     }
 
     /// The hinge angle the episode starts at (`_set_obj_xyz` in `reset_model`): closed, or
-    /// swung open by a quarter turn.
+    /// swung open by a quarter turn. Meta-World writes the rounded -1.5708, not -pi/2.
+    #[allow(clippy::approx_constant)]
     fn start_angle(self) -> f64 {
         match self {
             Goal::Open => 0.0,
@@ -279,8 +280,14 @@ mod tests {
             let (lo, hi) = spec.goal;
             for v in corners(spec) {
                 for i in 0..3 {
+                    // Within rounding: 0.85 - 0.45 is 0.39999999999999997, just below the
+                    // box, where the visible goal is clipped to it as in Meta-World.
                     let t = v[i] + goal.target_offset()[i];
-                    assert!(lo[i] <= t && t <= hi[i], "{}: {t} outside", spec.name);
+                    assert!(
+                        lo[i] - 1e-12 <= t && t <= hi[i] + 1e-12,
+                        "{}: {t} outside",
+                        spec.name
+                    );
                 }
             }
         }
@@ -303,6 +310,31 @@ mod tests {
             obs[4..18].copy_from_slice(&task.objects(&sim));
             let e = task.evaluate(&sim, &obs, &[0.0; 4]);
             assert!(!e.success, "{}: {e:?}", spec.name);
+        }
+    }
+
+    #[test]
+    fn a_reset_does_not_depend_on_the_episode_before() {
+        // Meta-World's first `reset_model` moves the door before the hand reset, as
+        // metarl's does; the hinge's reset and `mj_forward` then leave nothing of the
+        // previous episode (for drawer-open, which has no such forward, the early move is
+        // what keeps the old position out of the first observation).
+        for goal in [Goal::Open, Goal::Close] {
+            let spec = goal.spec();
+            let scene = assets::scene(spec.scene).unwrap();
+            let mut after = Sawyer::load(&scene, spec.mocap_bounds()).unwrap();
+            let mut fresh = Sawyer::load(&scene, spec.mocap_bounds()).unwrap();
+            let mut a = Door::new(&after, goal).unwrap();
+            let mut b = Door::new(&fresh, goal).unwrap();
+            let v = [0.08, 0.93, 0.15];
+            after.reset_data();
+            a.reset(&mut after, &[0.0, 0.85, 0.15]).unwrap();
+            after.reset_data();
+            a.reset(&mut after, &v).unwrap();
+            fresh.reset_data();
+            b.reset(&mut fresh, &v).unwrap();
+            assert_eq!(after.data().qpos(), fresh.data().qpos(), "{}", spec.name);
+            assert_eq!(a.objects(&after), b.objects(&fresh), "{}", spec.name);
         }
     }
 }

@@ -286,7 +286,8 @@ mod tests {
             let handle = task.objects(&sim);
             match goal {
                 Goal::Open => {
-                    assert_eq!(out, 0.0);
+                    // Closed, up to what the hand reset's steps nudge it.
+                    assert!(out.abs() < 1e-9, "{out}");
                     // The closed drawer's handle is the pulled-out goal moved back by 0.2.
                     let dy = handle[1] - task.target[1];
                     assert!((dy - OPEN_DIST).abs() < 0.02, "{dy}");
@@ -297,6 +298,30 @@ mod tests {
                     assert!((dy - CLOSE_DIST).abs() < 0.02, "{dy}");
                 }
             }
+        }
+    }
+
+    #[test]
+    fn a_reset_does_not_depend_on_the_episode_before() {
+        // Meta-World's first `reset_model` moves the nightstand before the hand reset. Without
+        // that here, drawer-open's first observation (no `mj_forward` after the move) would
+        // show the previous episode's nightstand.
+        for goal in [Goal::Open, Goal::Close] {
+            let spec = goal.spec();
+            let scene = assets::scene(spec.scene).unwrap();
+            let mut after = Sawyer::load(&scene, spec.mocap_bounds()).unwrap();
+            let mut fresh = Sawyer::load(&scene, spec.mocap_bounds()).unwrap();
+            let mut a = Drawer::new(&after, goal).unwrap();
+            let mut b = Drawer::new(&fresh, goal).unwrap();
+            let v = [0.09, 0.9, 0.0];
+            after.reset_data();
+            a.reset(&mut after, &[-0.1, 0.9, 0.0]).unwrap();
+            after.reset_data();
+            a.reset(&mut after, &v).unwrap();
+            fresh.reset_data();
+            b.reset(&mut fresh, &v).unwrap();
+            assert_eq!(after.data().qpos(), fresh.data().qpos(), "{}", spec.name);
+            assert_eq!(a.objects(&after), b.objects(&fresh), "{}", spec.name);
         }
     }
 }
