@@ -110,7 +110,7 @@ impl SawyerTask for Basketball {
         );
         let tcp_opened = obs[3];
         let tcp_to_obj = norm3(sub3(obj, sim.tcp_center()));
-        // Float32 in Meta-World when 0 < gripper action < 1 and the ball is caged (see
+        // Float32 in Meta-World when 0 < gripper action <= 1 and the ball is caged (see
         // pick-place); float64 here.
         let mut grasped = sim.caging_reward(
             action,

@@ -129,7 +129,7 @@ impl SawyerTask for PegInsertSide {
             rect_prism_tolerance(head, sim.site_xpos(bottom_right), sim.site_xpos(top_left))
         });
         let in_place = hamacher_product(in_place, hamacher_product(b2, b1));
-        // Float32 in Meta-World when 0 < gripper action < 1 and the peg is caged (see
+        // Float32 in Meta-World when 0 < gripper action <= 1 and the peg is caged (see
         // pick-place); float64 here.
         let mut grasped = sim.caging_reward(
             action,

@@ -84,9 +84,10 @@ impl SawyerTask for PickPlace {
             Sigmoid::LongTail,
         );
         // Meta-World turns this term (and so the reward) into float32 when the gripper
-        // action lies strictly inside (0, 1) and the hand cages the puck: `hamacher_product`
-        // of a Python float and the float32 action. Here it stays float64, which differs
-        // from the reference by up to ~1e-6 relative in those steps.
+        // action lies in (0, 1] and the hand cages the puck: `min(max(0, a), 1)` is then
+        // the float32 `a` itself (even at 1), and NumPy 2 keeps `python float * float32` in
+        // float32 inside `hamacher_product`. Here it stays float64; the parity harness
+        // measures up to 1.2e-7 relative (4.8e-7 absolute) in those steps, 1e-16 elsewhere.
         let grasped = caging(sim, action, obj, self.obj_init_pos);
         let mut reward = hamacher_product(grasped, in_place);
         if tcp_to_obj < 0.02 && tcp_opened > 0.0 && obj[2] - 0.01 > self.obj_init_pos[2] {
@@ -143,7 +144,7 @@ pub(super) fn caging(sim: &Sawyer, action: &[f32; 4], obj: [f64; 3], obj_init: [
         xz_margin,
         Sigmoid::LongTail,
     );
-    // `min(max(0, a), 1)`: the float32 action itself inside (0, 1).
+    // `min(max(0, a), 1)`: the float32 action itself inside (0, 1].
     let closed = f64::from(action[3].clamp(0.0, 1.0));
     let caging = hamacher_product(y_caging, xz_caging);
     let gripping = if caging > 0.97 { closed } else { 0.0 };

@@ -97,7 +97,7 @@ impl SawyerTask for ShelfPlace {
             norm3(sub3(self.obj_init_pos, target)),
             Sigmoid::LongTail,
         );
-        // Float32 in Meta-World when 0 < gripper action < 1 and the block is caged (see
+        // Float32 in Meta-World when 0 < gripper action <= 1 and the block is caged (see
         // pick-place); float64 here.
         let grasped = sim.caging_reward(
             action,
