@@ -30,6 +30,10 @@ enum EnvCmd {
     #[cfg(feature = "mujoco")]
     #[command(subcommand)]
     Ant(mujoco_cmd::LocoCmd),
+    /// Meta-World's Sawyer tasks on MuJoCo (`--set env.task=push`).
+    #[cfg(feature = "mujoco")]
+    #[command(subcommand)]
+    Metaworld(crate::env_metaworld::MetaWorldCmd),
 }
 
 #[derive(Subcommand, Debug)]
@@ -90,6 +94,8 @@ pub fn run(args: EnvArgs) -> Result<()> {
         EnvCmd::HalfCheetah(cmd) => mujoco_cmd::run("half-cheetah", cmd),
         #[cfg(feature = "mujoco")]
         EnvCmd::Ant(cmd) => mujoco_cmd::run("ant", cmd),
+        #[cfg(feature = "mujoco")]
+        EnvCmd::Metaworld(cmd) => crate::env_metaworld::run(cmd),
         EnvCmd::Reach(ReachCmd::Fk { joints, format }) => {
             let q = report::parse_joints(&joints)?;
             let r = report::fk_report(&q)?;

@@ -5,6 +5,8 @@ mod choices;
 #[cfg(feature = "demo")]
 mod demo;
 mod env_cmd;
+#[cfg(feature = "mujoco")]
+mod env_metaworld;
 mod gridworld;
 mod meta_train;
 mod morphology;
