@@ -412,7 +412,7 @@ fn film(
         let last = info.done() || r.steps == steps;
         if let Some(g) = writer
             .as_mut()
-            .filter(|_| r.steps % play.every == 0 || last)
+            .filter(|_| r.steps.is_multiple_of(play.every) || last)
         {
             let status = format!("return {:.1}", r.episode_return);
             // The last frame is held longer so the outcome can be read.
