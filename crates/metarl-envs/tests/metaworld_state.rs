@@ -1,8 +1,10 @@
 //! Meta-World's saved states (feature `mujoco`): a run checkpointed mid-episode resumes bit
 //! for bit, in a fresh environment and in one built for another task; states saved before a
-//! reset and damaged states behave as the `Env` contract says.
+//! reset and damaged states behave as the `Env` contract says; a `VecEnv` of tasks gives the
+//! same bits on one or two threads and resumes from its snapshot.
 #![cfg(feature = "mujoco")]
 
+use metarl_core::vec_env::{Actions, VecEnv};
 use metarl_core::{ActionRef, Env, Task, rng_from};
 use metarl_envs::metaworld::{MetaWorld, MetaWorldConfig};
 
@@ -124,4 +126,46 @@ fn damaged_states_and_other_envs_states_are_refused() {
         .unwrap();
     let e = b.load_state(&foreign).unwrap_err().to_string();
     assert!(e.contains("pendulum"), "{e}");
+}
+
+/// Observations, rewards and flags of a `VecEnv` under `acts` (one row per copy and step),
+/// as bits per step.
+fn vec_steps(v: &mut VecEnv<MetaWorld>, acts: &[[f32; 4]]) -> Vec<Vec<u64>> {
+    acts.chunks(v.num_envs())
+        .map(|rows| {
+            let flat: Vec<f32> = rows.iter().flatten().copied().collect();
+            v.step(Actions::Continuous(&flat)).unwrap();
+            let mut row: Vec<u64> = v.obs().iter().map(|x| u64::from(x.to_bits())).collect();
+            row.extend(v.rewards().iter().map(|r| r.to_bits()));
+            row.extend(v.truncated().iter().map(|&t| u64::from(t)));
+            row
+        })
+        .collect()
+}
+
+fn vec_env(threads: usize) -> VecEnv<MetaWorld> {
+    let mut v = VecEnv::from_fn(3, threads, |i| {
+        MetaWorld::new(&MetaWorldConfig {
+            task: ["push", "push", "reach"][i].into(),
+            variation: i,
+            max_episode_steps: 30,
+            ..MetaWorldConfig::default()
+        })
+    })
+    .unwrap();
+    v.reset(7).unwrap();
+    v
+}
+
+#[test]
+fn a_vec_env_of_tasks_is_the_same_on_two_threads_and_resumes_from_a_snapshot() {
+    // 70 steps of 30-step episodes: every copy resets twice on the way.
+    let acts = actions(70 * 3, 5);
+    let want = vec_steps(&mut vec_env(1), &acts);
+    let mut two = vec_env(2);
+    assert_eq!(vec_steps(&mut two, &acts[..45 * 3])[..], want[..45]);
+    let snap = two.snapshot().unwrap();
+    let mut fresh = vec_env(1);
+    fresh.restore(&snap).unwrap();
+    assert_eq!(vec_steps(&mut fresh, &acts[45 * 3..])[..], want[45..]);
 }
