@@ -17,6 +17,8 @@
   Stable-Baselines3-style models (``learn``, ``predict``, ``save``, ``load``) on metarl's
   learners and run folders, also on Gymnasium environments written in Python
   (:mod:`metarl.algorithms`).
+- ``metarl.metaworld``: Meta-World's Sawyer tasks in Rust (``gymnasium.make(
+  "metarl/MetaWorld-push-v3")``), its benchmarks ``ML1``, ``ML10``, ``MT10`` as task sets.
 - ``metarl.meta``: meta-training with the inner loops on a Ray cluster
   (``executor = "ray"``), ``resume`` of an interrupted run, and ``run_job`` for Ray workers.
 
@@ -39,6 +41,7 @@ from . import _core
 from .algorithms import DQN, PPO, TD3
 from .envs import GYM_IDS, MetarlEnv, default_max_episode_steps, gym_id
 from .vector import MetarlVectorEnv
+from . import metaworld  # noqa: E402  (registers metarl/MetaWorld-<task>-v3)
 
 __version__ = _core.__version__
 __all__ = [

@@ -109,6 +109,15 @@ def env_names() -> list[str]: ...
 def env_table() -> list[tuple[str, str, int, str]]:
     """``(name, gym_id, render_fps, summary)`` per environment of this build."""
 
+def metaworld_tasks() -> list[str]:
+    """Meta-World's tasks of this build (names without ``-v3``; MuJoCo builds only)."""
+
+def metaworld_benchmark(name: str, seed: int, task: str | None = None) -> tuple[list[str], list[str]]:
+    """``(train, test)`` task JSON of ``ml1`` (with ``task``), ``ml10``, ``mt10`` or ``grasp-push``."""
+
+def metaworld_last(env: Env) -> tuple[bytes, dict[str, float]]:
+    """A ``metaworld`` env's last observation as float64 bytes and its ``info`` values."""
+
 def run_job(job: bytes) -> bytes: ...
 def describe_job(job: bytes) -> str: ...
 def train(

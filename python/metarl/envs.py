@@ -83,11 +83,20 @@ def _number_list(key: str, value: Any) -> list[float]:
     return out
 
 
-def task_from_options(options: dict[str, Any]) -> dict[str, Any] | None:
+#: Environments whose ``[env]`` options have a ``task`` key of their own (a task's name),
+#: which a plain string ``task=`` option sets at construction.
+NAMED_TASK_ENVS = ("metaworld",)
+
+
+def task_from_options(options: dict[str, Any], env_name: str | None = None) -> dict[str, Any] | None:
     """Pops the task options (``leg_scale=1.4``, ``goal=[...]``, ``target_velocity``,
     ``direction``, or ``task={"kind": ...}``) out of ``options``; returns the task as the
     JSON object of ``metarl_core::Task``, or ``None``."""
     given = [k for k in TASK_OPTIONS if k in options]
+    raw = options.get("task")
+    if env_name in NAMED_TASK_ENVS and isinstance(raw, str) and not raw.lstrip().startswith("{"):
+        # A plain name is the env's own `task` key (metaworld's `task = "push"`), not a task.
+        given.remove("task")
     if len(given) > 1:
         raise ValueError(f"invalid task options {given}: give at most one of {', '.join(TASK_OPTIONS)}")
     if not given:
@@ -201,7 +210,7 @@ class MetarlEnv(gym.Env):
             raise TypeError(f"invalid env name: {name!r} (allowed: {', '.join(_core.env_names())})")
         check_render_mode(render_mode)
         options = dict(options)
-        task = task_from_options(options)
+        task = task_from_options(options, name)
         self._env: Any = _core.Env(name, options)
         if task is not None:
             self._env.set_task(json.dumps(task))

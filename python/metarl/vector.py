@@ -65,7 +65,7 @@ class MetarlVectorEnv(VectorEnv):
                 raise ValueError(f"invalid value for `{key}`: {v} (allowed: {allowed})")
         check_render_mode(render_mode)
         options = dict(options)
-        task = task_from_options(options)
+        task = task_from_options(options, name)
         self._env: Any = _core.VecEnv(name, int(num_envs), options, int(threads))
         if task is not None:
             self._env.set_task(json.dumps(task), None)

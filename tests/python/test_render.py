@@ -22,6 +22,8 @@ SIZES = {
     "cartpole": (400, 600),
     # The classic 4 x 3 map: 64-pixel cells, a title and a footer.
     "gridworld": (276, 272),
+    # The Sawyer arm from the front and from above.
+    "metaworld": (400, 720),
 }
 MUJOCO = {"half-cheetah", "half-cheetah-vel", "half-cheetah-dir", "ant", "ant-dir", "ant-goal"}
 

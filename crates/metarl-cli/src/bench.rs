@@ -73,6 +73,21 @@ pub enum BenchCmd {
         #[arg(long, value_enum, default_value = "text")]
         format: Format,
     },
+    /// Meta-World's meta-learning evaluation of a fixed policy on ML10's held-out tasks with
+    /// its default counts (10 rounds, 10 adaptation and 3 evaluation episodes, 4 slots per
+    /// task), timed; scripts/bench_metaworld.py sets it beside Meta-World's own.
+    #[cfg(feature = "mujoco")]
+    MetaworldEval {
+        /// Rounds (`num_evals`).
+        #[arg(long, default_value_t = 10)]
+        num_evals: usize,
+        /// Benchmark seed of ML10's variations.
+        #[arg(long, default_value_t = 0)]
+        seed: u32,
+        /// Output format.
+        #[arg(long, value_enum, default_value = "text")]
+        format: Format,
+    },
     /// Small-network updates per second: ppo (17-64-64-6 + value, batch 64), td3 (23-256-256-1
     /// critic, batch 256), td3-update (a full TD3 update: both critics, the delayed actor and
     /// the targets, 256-256, batch 256, 17-D obs, 6-D actions) or infer (policy on 8
@@ -221,6 +236,73 @@ pub fn run(cmd: BenchCmd) -> Result<()> {
             seconds,
             format,
         } => nn_updates(workload, seconds, format),
+        #[cfg(feature = "mujoco")]
+        BenchCmd::MetaworldEval {
+            num_evals,
+            seed,
+            format,
+        } => metaworld_eval(num_evals, seed, format),
+    }
+}
+
+/// The fixed policy of `bench metaworld-eval` (and of scripts/bench_metaworld.py's
+/// Meta-World side): the hand drifts forward, the gripper stays open, nothing adapts.
+#[cfg(feature = "mujoco")]
+struct Drift;
+
+#[cfg(feature = "mujoco")]
+impl metarl_envs::metaworld::evaluation::MetaAgent for Drift {
+    fn init(&mut self, _: usize) {}
+    fn adapt_action(&mut self, slot: usize, obs: &[f32], a: &mut [f32]) {
+        self.eval_action(slot, obs, a);
+    }
+    fn observe(&mut self, _: usize, _: metarl_envs::metaworld::evaluation::Transition<'_>) {}
+    fn adapt(&mut self) {}
+    fn eval_action(&mut self, _: usize, _: &[f32], a: &mut [f32]) {
+        a.copy_from_slice(&[0.0, 0.3, 0.0, -1.0]);
+    }
+}
+
+/// `bench metaworld-eval`'s report.
+#[cfg(feature = "mujoco")]
+#[derive(Serialize)]
+struct EvalBench {
+    num_evals: usize,
+    seconds: f64,
+    steps: u64,
+    steps_per_sec: f64,
+    success_rate: f64,
+    per_task: Vec<(String, f64)>,
+}
+
+#[cfg(feature = "mujoco")]
+fn metaworld_eval(num_evals: usize, seed: u32, format: Format) -> Result<()> {
+    use metarl_envs::metaworld::{benchmarks, evaluation};
+    let tasks = benchmarks::ml10(seed)?.test;
+    let protocol = evaluation::Protocol {
+        num_evals,
+        ..Default::default()
+    };
+    let t0 = std::time::Instant::now();
+    let r = evaluation::evaluate(&mut Drift, &tasks, &protocol, u64::from(seed))?;
+    let seconds = t0.elapsed().as_secs_f64();
+    let report = EvalBench {
+        num_evals,
+        seconds,
+        steps: r.steps,
+        steps_per_sec: r.steps as f64 / seconds,
+        success_rate: r.success_rate,
+        per_task: r.per_task,
+    };
+    match format {
+        Format::Json => print_json(&report),
+        Format::Text => {
+            println!(
+                "ML10 test evaluation, {num_evals} rounds: {:.1} s, {} env steps ({:.0}/s), success {:.3}",
+                report.seconds, report.steps, report.steps_per_sec, report.success_rate
+            );
+            Ok(())
+        }
     }
 }
 

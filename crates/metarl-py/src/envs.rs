@@ -114,6 +114,14 @@ pub struct PyEnv {
     renderer: Mutex<Option<Renderer>>,
 }
 
+impl PyEnv {
+    /// Runs `f` on the environment (for the Meta-World extras in `metaworld.rs`).
+    #[cfg_attr(not(feature = "mujoco"), allow(dead_code))]
+    pub(crate) fn with_env<R>(&self, f: impl FnOnce(&dyn Env) -> R) -> R {
+        f(lock(&self.env).as_ref())
+    }
+}
+
 #[pymethods]
 impl PyEnv {
     /// Builds `name` with `options` (the `[env]` keys of a config file).

@@ -16,6 +16,9 @@
 //!   per-iteration callback), saved model files and untrained learners; [`pyenv::PythonEnv`]
 //!   steps a Gymnasium environment written in Python from Rust.
 //!
+//! - [`metaworld`] (feature `mujoco`): Meta-World's task names, benchmarks as task sets, and
+//!   a `metaworld` env's float64 observation and `info`.
+//!
 //! Errors keep the CLI's messages: usage errors (bad values, unknown keys, invalid actions)
 //! become `ValueError`, wrong Python types `TypeError`, anything else `RuntimeError`; a Rust
 //! panic never reaches the interpreter as an abort (PyO3 turns it into an exception).
@@ -25,6 +28,8 @@ use pyo3::prelude::*;
 mod convert;
 mod envs;
 mod jobs;
+#[cfg(feature = "mujoco")]
+mod metaworld;
 mod model;
 mod pyenv;
 mod runs;
@@ -40,6 +45,12 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<envs::PyVecEnv>()?;
     m.add_function(wrap_pyfunction!(envs::env_names, m)?)?;
     m.add_function(wrap_pyfunction!(envs::env_table, m)?)?;
+    #[cfg(feature = "mujoco")]
+    {
+        m.add_function(wrap_pyfunction!(metaworld::metaworld_tasks, m)?)?;
+        m.add_function(wrap_pyfunction!(metaworld::metaworld_benchmark, m)?)?;
+        m.add_function(wrap_pyfunction!(metaworld::metaworld_last, m)?)?;
+    }
     m.add_function(wrap_pyfunction!(jobs::run_job, m)?)?;
     m.add_function(wrap_pyfunction!(jobs::describe_job, m)?)?;
     m.add_function(wrap_pyfunction!(runs::train, m)?)?;

@@ -3,7 +3,7 @@
 //! the block's y.
 
 use crate::metaworld::reward::{Sigmoid, hamacher_product, tolerance};
-use crate::metaworld::sawyer::{Sawyer, norm3, sub3};
+use crate::metaworld::sawyer::{PadCaging, Sawyer, norm3, sub3};
 use crate::metaworld::task::{Evaluation, SawyerTask, TaskSpec, any_vector};
 use metarl_core::Result;
 use mujoco_rs::prelude::MjtObj;
@@ -53,45 +53,18 @@ impl Sweep {
         })
     }
 
-    /// Sweep's own `_gripper_caging_reward`: the pads either side of the block in y and the
-    /// tool centre at it in x-z, averaged with how tightly the pads hold it once caged.
+    /// Sweep's own `_gripper_caging_reward`: the pad-pair caging several tasks share, with
+    /// sweep's margins.
     fn caging(&self, sim: &Sawyer, obj: [f64; 3]) -> f64 {
-        const PAD_MARGIN: f64 = 0.05;
-        const GRIP_MARGIN: f64 = OBJ_RADIUS + 0.01;
-        const XZ_MARGIN: f64 = 0.005;
-        let (left, right) = sim.pads();
-        let to_left = left[1] - obj[1];
-        let to_right = obj[1] - right[1];
-        // Meta-World's `init_left_pad` / `init_right_pad` are live views of the pads'
-        // positions (`get_body_com`), so these margins measure from where the pads are now.
-        let right_margin = ((obj[1] - right[1]).abs() - PAD_MARGIN).abs();
-        let left_margin = ((obj[1] - left[1]).abs() - PAD_MARGIN).abs();
-        let y_term = |upper: f64| {
-            hamacher_product(
-                tolerance(
-                    to_right,
-                    (OBJ_RADIUS, upper),
-                    right_margin,
-                    Sigmoid::LongTail,
-                ),
-                tolerance(to_left, (OBJ_RADIUS, upper), left_margin, Sigmoid::LongTail),
-            )
-        };
-        let y_caging = y_term(PAD_MARGIN);
-        let y_gripping = y_term(GRIP_MARGIN);
-        // `p + [0, -p[1], 0]`: y becomes exactly 0.
-        let xz = |p: [f64; 3]| [p[0], 0.0, p[2]];
-        let tcp = sim.tcp_center();
-        let xz_margin = norm3(sub3(xz(self.obj_init_pos), xz(sim.init_tcp))) - XZ_MARGIN;
-        let xz_caging = tolerance(
-            norm3(sub3(xz(tcp), xz(obj))),
-            (0.0, XZ_MARGIN),
-            xz_margin,
-            Sigmoid::LongTail,
-        );
-        let caging = hamacher_product(y_caging, xz_caging);
-        let gripping = if caging > 0.95 { y_gripping } else { 0.0 };
-        (caging + gripping) / 2.0
+        sim.pad_caging_reward(
+            obj,
+            &PadCaging {
+                obj_init_pos: self.obj_init_pos,
+                obj_radius: OBJ_RADIUS,
+                grip_margin: OBJ_RADIUS + 0.01,
+                xz_margin: 0.005,
+            },
+        )
     }
 }
 
