@@ -104,7 +104,9 @@ def python_eval(num_evals: int) -> tuple[float, float]:
     import gymnasium as gym
     from metaworld.evaluation import metalearning_evaluation
 
-    envs = gym.make_vec("Meta-World/ML10-test", seed=0, vector_strategy="sync")
+    # 40 variations per task: 50 do not split over the 4 slots per task its default
+    # meta_batch_size of 20 gives (its docstring assumes 40).
+    envs = gym.make_vec("Meta-World/ML10-test", seed=0, vector_strategy="sync", total_tasks_per_cls=40)
     t0 = time.perf_counter()
     rate, _, _ = metalearning_evaluation(FixedAgent(), envs, num_evals=num_evals)
     return time.perf_counter() - t0, rate
