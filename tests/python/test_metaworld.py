@@ -231,3 +231,15 @@ def test_bad_input_names_the_value():
     with pytest.raises(ValueError, match="NaN|non-finite|finite"):
         env.step(np.array([np.nan, 0, 0, 0], dtype=np.float32))
     assert metarl.metaworld.gym_id("push-v3") == "metarl/MetaWorld-push-v3"
+
+
+def test_a_missing_assets_folder_says_to_run_the_set_up(metarl_bin, tmp_path):
+    import os
+    import subprocess
+
+    env = dict(os.environ, METARL_METAWORLD_ASSETS=str(tmp_path / "nowhere"))
+    p = subprocess.run(
+        [metarl_bin, "env", "metaworld", "info"], cwd=tmp_path, env=env, capture_output=True, text=True
+    )
+    assert p.returncode == 2, p.stderr
+    assert "nowhere" in p.stderr and "scripts/setup.sh" in p.stderr and "3.1.1" in p.stderr, p.stderr
