@@ -441,8 +441,19 @@ impl Ids {
 }
 
 fn lookup(model: &MjModel, kind: MjtObj, name: &str) -> Result<usize> {
-    // SAFETY-free: MjtObj and MjtObjBase are the same C enum.
-    let base: MjtObjBase = unsafe { std::mem::transmute::<MjtObj, MjtObjBase>(kind) };
+    // `name_to_id` takes the base enum; the kinds a Meta-World task names map one to one.
+    let base = match kind {
+        MjtObj::mjOBJ_BODY => MjtObjBase::mjOBJ_BODY,
+        MjtObj::mjOBJ_GEOM => MjtObjBase::mjOBJ_GEOM,
+        MjtObj::mjOBJ_SITE => MjtObjBase::mjOBJ_SITE,
+        MjtObj::mjOBJ_JOINT => MjtObjBase::mjOBJ_JOINT,
+        other => {
+            return Err(Error::Usage(format!(
+                "Meta-World scene lookup of {other:?} `{name}`: only bodies, geoms, sites and \
+                 joints are looked up by name"
+            )));
+        }
+    };
     model.name_to_id(base, name).ok_or_else(|| {
         Error::Usage(format!(
             "Meta-World scene has no {kind:?} named `{name}` (is the metaworld package {}?)",
