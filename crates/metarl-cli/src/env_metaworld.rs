@@ -98,27 +98,22 @@ pub fn run(cmd: MetaWorldCmd) -> Result<()> {
 
 /// `--set env.KEY=VALUE` expressions as `[env]` options; other keys are refused.
 fn options(sets: &[String]) -> Result<toml::Table> {
-    let mut out = toml::Table::new();
+    let mut layer = metarl_records::config::Layer::new("--set");
     for s in sets {
-        let (k, v) = s.split_once('=').ok_or_else(|| {
-            Error::Usage(format!(
-                "`--set {s}`: expected env.KEY=VALUE, e.g. --set env.task=push"
-            ))
-        })?;
-        let key = k.trim().strip_prefix("env.").ok_or_else(|| {
-            Error::invalid(
+        if !s.trim_start().starts_with("env.") {
+            return Err(Error::invalid(
                 "--set",
                 s,
                 "env.KEY=VALUE with a `metaworld` option: env.task, env.variation, \
                  env.benchmark_seed, env.rand_vec, env.goal_observable, env.max_episode_steps",
-            )
-        })?;
-        out.insert(
-            key.to_string(),
-            metarl_records::config::parse_value(v.trim()),
-        );
+            ));
+        }
+        layer.set_expr(s)?;
     }
-    Ok(out)
+    Ok(match layer.table.remove("env") {
+        Some(toml::Value::Table(t)) => t,
+        _ => toml::Table::new(),
+    })
 }
 
 /// The registry's `metaworld` with `options`, as its concrete type (for the picture).

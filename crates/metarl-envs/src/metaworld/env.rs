@@ -8,7 +8,7 @@ use super::sawyer::{FRAME_SKIP, HAND_SPACE, Sawyer};
 use super::task::{Evaluation, SawyerTask, TaskSpec};
 use super::{assets, tasks};
 use metarl_core::env::{check_action, state};
-use metarl_core::{ActionRef, Env, Error, Result, Space, StepInfo, Task};
+use metarl_core::{ActionRef, Env, Error, Result, Space, StepInfo, Task, TimeLimit};
 use mujoco_rs::prelude::MjtState;
 use serde::{Deserialize, Serialize};
 
@@ -104,8 +104,9 @@ pub struct MetaWorld {
     max_steps: usize,
     obs_space: Space,
     act_space: Space,
-    /// Steps since reset; `None` before the first reset.
-    path_length: Option<usize>,
+    /// The episode's clock (the steps since reset); `None` before the first reset and after a
+    /// task change, when Meta-World requires a reset.
+    clock: Option<TimeLimit>,
     /// The unclipped first 18 values of the last observation (`_prev_obs`).
     prev_frame: [f64; 18],
     /// The last observation (float64, as Meta-World returns it).
@@ -133,7 +134,7 @@ impl MetaWorld {
             max_steps: config.max_episode_steps,
             obs_space: Space::uniform_box(OBS_DIM, f32::NEG_INFINITY, f32::INFINITY),
             act_space: Space::uniform_box(4, -1.0, 1.0),
-            path_length: None,
+            clock: None,
             prev_frame: [0.0; 18],
             last_obs: [0.0; OBS_DIM],
             last_eval: Evaluation::default(),
@@ -184,7 +185,7 @@ impl MetaWorld {
         }
         self.rand_vec = rand_vec;
         // Meta-World requires a reset after `set_task`.
-        self.path_length = None;
+        self.clock = None;
         Ok(())
     }
 
@@ -227,7 +228,7 @@ impl MetaWorld {
 
     /// Steps since the last reset; `None` before the first reset and after a task change.
     pub fn steps(&self) -> Option<usize> {
-        self.path_length
+        self.clock.map(|c| c.elapsed())
     }
 
     fn write(&self, out: &mut [f32]) {
@@ -272,7 +273,7 @@ impl Env for MetaWorld {
         first.copy_within(0..18, 18);
         self.prev_frame.copy_from_slice(&first[..18]);
         self.last_obs = first;
-        self.path_length = Some(0);
+        self.clock = Some(TimeLimit::default());
         self.write(obs);
         Ok(())
     }
@@ -283,7 +284,7 @@ impl Env for MetaWorld {
             unreachable!("check_action accepts only continuous actions for a box")
         };
         let a: [f32; 4] = [a[0], a[1], a[2], a[3]];
-        let Some(steps) = self.path_length else {
+        let Some(steps) = self.steps() else {
             return Err(Error::Usage(
                 "metaworld: step before reset (call reset first, and after every set_task)".into(),
             ));
@@ -297,7 +298,7 @@ impl Env for MetaWorld {
         self.sim.set_xyz_action(&a[..3]);
         self.sim
             .do_simulation([f64::from(a[3]), -f64::from(a[3])], FRAME_SKIP);
-        self.path_length = Some(steps + 1);
+        let truncated = self.clock.as_mut().is_some_and(|c| c.tick(self.max_steps));
         self.sim.forward();
         let mut o = self.observe();
         self.clip(&mut o);
@@ -308,7 +309,7 @@ impl Env for MetaWorld {
         Ok(StepInfo {
             reward: eval.reward,
             terminated: false,
-            truncated: steps + 1 >= self.max_steps,
+            truncated,
             success: eval.success,
             unstable: false,
         })
@@ -353,7 +354,7 @@ impl Env for MetaWorld {
     /// `mjSTATE_INTEGRATION`: time, positions, velocities, warm start, controls, mocap pose)
     /// with the step count and the last two frames and evaluation, all as IEEE bits.
     fn save_state(&self) -> Result<Vec<u8>> {
-        let episode = self.path_length.map(|path_length| Episode {
+        let episode = self.steps().map(|path_length| Episode {
             path_length,
             physics: self
                 .sim
@@ -421,7 +422,7 @@ impl Env for MetaWorld {
         self.prev_frame = prev_frame;
         self.last_obs = last_obs;
         self.last_eval = eval_from(&last_eval);
-        self.path_length = Some(e.path_length);
+        self.clock = Some(TimeLimit::at(e.path_length));
         Ok(())
     }
 }
